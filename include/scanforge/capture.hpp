@@ -1,0 +1,68 @@
+#pragma once
+/// \file capture.hpp
+/// Capture readers: a folder exported by a capture app, read frame by frame.
+/// Supported layouts (auto-detected from the folder's contents):
+///   "stray"     Stray Scanner (depth/*.png mm, confidence/*.png, odometry.csv, camera_matrix.csv)
+///   "record3d"  Record3D EXR+JPG export (depth/N.exr metres, metadata.json)
+///   "7scenes"   7-Scenes / 3DMatch frame folders (frame-NNNNNN.depth.png, .pose.txt,
+///               camera-intrinsics.txt), frames directly in the folder or in seq-*/ subfolders
+/// All poses are returned camera-to-world with CV camera axes. Frames whose pose cannot be
+/// used are skipped and counted by reason; they are never returned by next().
+#include <filesystem>
+#include <map>
+#include <memory>
+#include <optional>
+#include <string>
+
+#include "scanforge/frame.hpp"
+#include "scanforge/limits.hpp"
+
+namespace scanforge {
+
+/// Why a listed frame was not returned.
+enum class SkipReason {
+  non_finite_pose,        ///< NaN or infinite value in the pose
+  non_rigid_rotation,     ///< rotation part is not orthonormal with det +1 (tolerance 1e-3)
+  tracking_not_started,   ///< leading run of exactly-zero translations while rotation changes (ARKit)
+  missing_pose,           ///< depth present but no pose for it
+};
+const char* to_string(SkipReason r);
+
+struct CaptureInfo {
+  std::string layout;                 ///< "stray", "record3d" or "7scenes"
+  std::filesystem::path root;
+  std::size_t frames_listed = 0;      ///< depth frames found
+  std::size_t frames_usable = 0;      ///< frames next() will return
+  bool has_confidence = false;
+  int depth_width = 0, depth_height = 0;  ///< from the first frame's metadata or image
+  /// Gravity "up" in world coordinates when the source's world is gravity aligned
+  /// (ARKit worlds: +Y). Empty when unknown.
+  std::optional<Vec3d> world_up;
+  std::map<SkipReason, std::size_t> skipped;  ///< frames skipped, by reason
+};
+
+struct CaptureOptions {
+  Limits limits = default_limits();
+  double depth_scale_override = 0;  ///< reserved: 0 = the layout's own units
+};
+
+/// A capture being read. Not thread-safe; one reader per thread.
+class CaptureSource {
+ public:
+  virtual ~CaptureSource() = default;
+  virtual const CaptureInfo& info() const = 0;
+  /// Reads the next usable frame into `out` (reusing its buffers). Returns false at the end.
+  /// Throws Error(invalid_input) naming the file for a corrupt/truncated/wrong-size image.
+  virtual bool next(Frame& out) = 0;
+  /// Starts again from the first usable frame.
+  virtual void rewind() = 0;
+};
+
+/// Detects the layout of `folder` and opens it. Throws Error(invalid_input) with a message
+/// naming the folder for: a missing folder, an unknown layout, a capture with no depth maps
+/// ("this capture has no depth maps: ScanForge needs a LiDAR or depth camera"), missing,
+/// short or unparsable pose/intrinsics files, and a capture with no usable frame.
+std::unique_ptr<CaptureSource> open_capture(const std::filesystem::path& folder,
+                                            const CaptureOptions& options = {});
+
+}  // namespace scanforge

@@ -1,0 +1,80 @@
+#pragma once
+/// \file volume.hpp
+/// Dense TSDF voxel volume as the white paper specifies: 8-byte voxels (normalised tsdf in
+/// [-1, 1], weight in [0, max_weight]), initialised to (1, 0) = "outside, unobserved".
+/// Storage is x fastest, then y, then z (index = x + nx * (y + ny * z)), the layout of the
+/// saved .npy volumes. Voxel (i, j, k) has its centre at origin_m + voxel_size_m * (i, j, k).
+/// A coarse map of 8^3 blocks records which blocks any integration touched, so that later
+/// stages can skip untouched space.
+#include <cstddef>
+#include <cstdint>
+#include <filesystem>
+#include <vector>
+
+#include "scanforge/geometry.hpp"
+#include "scanforge/limits.hpp"
+
+namespace scanforge {
+
+struct Voxel {
+  float tsdf = 1.0f;
+  float weight = 0.0f;
+};
+static_assert(sizeof(Voxel) == 8, "voxels are 8 bytes");
+
+constexpr int kBlockSide = 8;  ///< voxels per block side
+
+struct VolumeGeometry {
+  Vec3d origin_m;            ///< world position of voxel (0,0,0)'s centre
+  double voxel_size_m = 0.002;
+  int nx = 0, ny = 0, nz = 0;
+  std::size_t voxel_count() const { return std::size_t(nx) * ny * nz; }
+  std::size_t bytes() const { return voxel_count() * sizeof(Voxel); }
+  int bx() const { return (nx + kBlockSide - 1) / kBlockSide; }
+  int by() const { return (ny + kBlockSide - 1) / kBlockSide; }
+  int bz() const { return (nz + kBlockSide - 1) / kBlockSide; }
+  std::size_t block_count() const { return std::size_t(bx()) * by() * bz(); }
+  /// World box spanned by the voxel centres.
+  Box3d bounds() const;
+};
+
+/// Geometry whose voxel centres cover `box` (metres) at `voxel_size_m`. Throws
+/// Error(invalid_input) for an empty box or non-positive voxel size and
+/// Error(limit_exceeded) when the volume would exceed `max_bytes`, giving the voxel size
+/// that would fit.
+VolumeGeometry geometry_for_box(const Box3d& box, double voxel_size_m, std::size_t max_bytes);
+
+class TsdfVolume {
+ public:
+  TsdfVolume() = default;
+  explicit TsdfVolume(const VolumeGeometry& g);
+  const VolumeGeometry& geometry() const { return geom_; }
+  std::size_t index(int x, int y, int z) const {
+    return std::size_t(x) + std::size_t(geom_.nx) * (std::size_t(y) + std::size_t(geom_.ny) * z);
+  }
+  Voxel& at(int x, int y, int z) { return voxels_[index(x, y, z)]; }
+  const Voxel& at(int x, int y, int z) const { return voxels_[index(x, y, z)]; }
+  Voxel* data() { return voxels_.data(); }
+  const Voxel* data() const { return voxels_.data(); }
+  std::size_t size() const { return voxels_.size(); }
+  /// One byte per 8^3 block: nonzero when some integration may have changed a voxel in it.
+  std::vector<std::uint8_t>& touched_blocks() { return touched_; }
+  const std::vector<std::uint8_t>& touched_blocks() const { return touched_; }
+  /// Marks every block touched (used after loading a volume from disk).
+  void mark_all_touched();
+
+ private:
+  VolumeGeometry geom_;
+  std::vector<Voxel> voxels_;
+  std::vector<std::uint8_t> touched_;
+};
+
+/// Saved volumes: NumPy .npy, float32, C order, shape (nz, ny, nx, 2) = (tsdf, weight), with a
+/// sidecar JSON (same path, extension .json) holding "origin_m" [x,y,z] and "voxel_size_m".
+/// save_volume writes both atomically. load_volume throws Error(invalid_input) naming the
+/// file for a malformed header, wrong dtype/shape, truncated data or a bad sidecar, and
+/// Error(limit_exceeded) for a shape over limits.max_volume_bytes.
+void save_volume(const std::filesystem::path& npy_path, const TsdfVolume& volume);
+TsdfVolume load_volume(const std::filesystem::path& npy_path, const Limits& limits = default_limits());
+
+}  // namespace scanforge
