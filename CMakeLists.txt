@@ -108,6 +108,7 @@ target_link_libraries(scanforge_lib INTERFACE sf_session sf_pipeline sf_backend 
 file(GLOB SCANFORGE_APP_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/apps/*.cpp)
 add_executable(scanforge ${SCANFORGE_APP_SOURCES})
 target_compile_options(scanforge PRIVATE -Wall -Wextra -Wno-unused-parameter)
+target_include_directories(scanforge PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(scanforge PRIVATE scanforge_lib CLI11::CLI11 fmt::fmt nlohmann_json::nlohmann_json)
 
 # ---------------------------------------------------------------------------------------
@@ -129,7 +130,13 @@ if(SCANFORGE_TESTS)
           SCANFORGE_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
           SCANFORGE_SHARED_DATA="${PROJECT_SOURCE_DIR}/../shared/data"
           SCANFORGE_CLI="${CMAKE_BINARY_DIR}/scanforge")
-        target_link_libraries(test_${d} PRIVATE scanforge_lib GTest::gtest GTest::gtest_main ${SCANFORGE_PRIVATE_DEPS})
+        # A module's tests link that module (and what it depends on); other folders link all.
+        if(TARGET sf_${d})
+          set(test_lib sf_${d})
+        else()
+          set(test_lib scanforge_lib)
+        endif()
+        target_link_libraries(test_${d} PRIVATE ${test_lib} GTest::gtest GTest::gtest_main ${SCANFORGE_PRIVATE_DEPS})
         gtest_discover_tests(test_${d} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 1200 LABELS ${d})
       endif()
     endif()

@@ -18,12 +18,10 @@ bool stderr_is_terminal();
 /// Prints "scanforge: error: <msg>" to stderr.
 void print_error(const std::string& message);
 
-// Registration functions, one per apps/cmd_*.cpp.
-void register_reconstruct(CLI::App& app);
-void register_simulate(CLI::App& app);
-void register_check(CLI::App& app);
-void register_mesh(CLI::App& app);
-void register_scan(CLI::App& app);     // issue 7: apps/cmd_scan.cpp
-void register_compare(CLI::App& app);  // issue 4: apps/cmd_compare.cpp
+/// Each apps/cmd_*.cpp declares one static CommandRegistrar; main() registers the commands
+/// in ascending `order` (the order of --help).
+struct CommandRegistrar {
+  CommandRegistrar(int order, void (*register_fn)(CLI::App&));
+};
 
 }  // namespace scanforge::cli

@@ -54,3 +54,36 @@ ReconstructReport reconstruct(const ReconstructOptions& options, const ProgressF
 Rigid3d printer_transform(const Mesh& mesh_world, const Vec3d& world_up);
 
 }  // namespace scanforge
+
+namespace scanforge {
+
+/// Options of the finish step shared by reconstruct, mesh and the scan session.
+struct FinishOptions {
+  std::filesystem::path output;     ///< .stl, .obj or .ply
+  ExtractParams extraction;
+  Device device = Device::auto_select;
+  bool world_frame = false;         ///< metres in the capture's world frame instead of printer mm
+  Vec3d world_up{0, 1, 0};          ///< used for the printer frame
+  bool verify = true;               ///< re-check the final (float, file-unit) mesh before writing
+};
+
+struct FinishReport {
+  ExtractStats extraction;
+  std::size_t vertices = 0, triangles = 0;
+  double extract_s = 0, write_s = 0;
+  std::string device;
+};
+
+/// Volume -> closed mesh -> file (atomic). Throws no_surface, io, or internal (if the final
+/// check finds a defect, nothing is written).
+FinishReport finish_volume(const TsdfVolume& volume, const FinishOptions& options);
+
+struct RemeshOptions {
+  std::filesystem::path volume;     ///< saved .npy (with its .json sidecar)
+  FinishOptions finish;
+  Limits limits = default_limits();
+};
+/// `scanforge mesh`: re-extracts a saved volume.
+FinishReport remesh(const RemeshOptions& options);
+
+}  // namespace scanforge

@@ -1,0 +1,73 @@
+// scanforge reconstruct INPUT -o OUTPUT: the whole pipeline on a recorded capture.
+#include <cmath>
+#include <cstdio>
+
+#include "apps/cli_util.hpp"
+#include "apps/commands.hpp"
+#include "apps/progress.hpp"
+#include "io/file_io.hpp"
+#include "scanforge/error.hpp"
+#include "scanforge/pipeline.hpp"
+
+namespace scanforge::cli {
+namespace {
+
+struct Args {
+  std::string input, output, box, report, save_volume, weights, max_memory;
+  double voxel = 0.002, trunc = 0, max_depth = 5.0, min_depth = 0.1;
+  bool world_frame = false, quiet = false;
+  ExtractCliOptions ex;
+};
+
+void register_fn(CLI::App& app) {
+  auto* a = new Args();  // lives as long as the process
+  CLI::App* sub = app.add_subcommand("reconstruct", "Fuse a recorded depth capture into a watertight mesh");
+  sub->add_option("INPUT", a->input, "Capture folder (Stray Scanner, Record3D EXR export, 7-Scenes/3DMatch)")
+      ->required();
+  sub->add_option("-o,--output", a->output, "Output mesh: .stl (mm, printer frame), .obj or .ply")->required();
+  sub->add_option("--voxel", a->voxel, "Voxel size in metres")->capture_default_str();
+  sub->add_option("--trunc", a->trunc, "Truncation distance mu in metres (default 4 voxels)");
+  sub->add_option("--box", a->box, "Volume box xmin,ymin,zmin,xmax,ymax,zmax in world metres (default: observed bounds)");
+  sub->add_option("--max-depth", a->max_depth, "Ignore depths beyond this (metres)")->capture_default_str();
+  sub->add_option("--min-depth", a->min_depth, "Ignore depths nearer than this (metres)")->capture_default_str();
+  sub->add_option("--confidence-weights", a->weights, "Observation weights low,medium,high (default 0.2,0.6,1)");
+  sub->add_option("--report", a->report, "Write the summary as JSON to this file");
+  sub->add_option("--save-volume", a->save_volume, "Also save the TSDF volume (.npy + .json sidecar)");
+  sub->add_option("--max-memory", a->max_memory, "Largest volume to allocate, e.g. 4G (default: half of RAM)");
+  sub->add_flag("--world-frame", a->world_frame, "Write metres in the capture's world frame (no printer frame)");
+  sub->add_flag("-q,--quiet", a->quiet, "No progress output");
+  a->ex.add_to(sub);
+  add_command(sub, [a]() -> int {
+    check_output_target(a->output, "-o");
+    check_output_target(a->report, "--report");
+    check_output_target(a->save_volume, "--save-volume");
+    ReconstructOptions o;
+    o.input = a->input;
+    o.output = a->output;
+    o.voxel_size_m = a->voxel;
+    if (a->trunc < 0 || !std::isfinite(a->trunc)) throw Error(ErrorKind::invalid_input, "--trunc must be positive");
+    o.truncation_m = a->trunc;
+    if (!a->box.empty()) o.box = parse_box(a->box);
+    if (!(a->max_depth > a->min_depth) || !(a->min_depth >= 0))
+      throw Error(ErrorKind::invalid_input, "--max-depth must be greater than --min-depth (metres)");
+    o.integration.max_depth_m = a->max_depth;
+    o.integration.min_depth_m = a->min_depth;
+    if (!a->weights.empty()) parse_weights(a->weights, o.integration);
+    if (!a->max_memory.empty()) o.limits.max_volume_bytes = parse_bytes(a->max_memory);
+    a->ex.apply(o.extraction);
+    o.device = parse_device(a->ex.device);
+    set_cpu_threads(a->ex.threads);
+    o.world_frame = a->world_frame;
+    o.save_volume = a->save_volume;
+    Progress progress(a->quiet);
+    ReconstructReport r = reconstruct(o, [&](const std::string& s, double f) { progress.update(s, f); });
+    progress.done();
+    if (!a->report.empty()) io::write_file_atomic(a->report, r.to_json() + "\n");
+    if (!a->quiet) print_summary(r);
+    return 0;
+  });
+}
+
+const CommandRegistrar reg(10, register_fn);
+}  // namespace
+}  // namespace scanforge::cli

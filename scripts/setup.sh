@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# ScanForge set-up for a fresh Debian 12 machine (run as root, or with sudo available).
+#   scripts/setup.sh deps      install the build dependencies that are missing
+#   scripts/setup.sh checkers  install the independent mesh checkers used by the tests
+#   scripts/setup.sh build     configure and build into build/ (Release)
+# Every package comes from Debian's own archive; nothing is downloaded at build or run time.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+BUILD_PKGS=(cmake ninja-build g++ pkg-config libpng-dev libopenexr-dev nlohmann-json3-dev libcli11-dev
+            libfmt-dev libtbb-dev libgtest-dev)
+CHECKER_PKGS=(admesh prusa-slicer meshlab xvfb xauth f3d)
+
+SUDO=""
+if [ "$(id -u)" != 0 ]; then SUDO="sudo"; fi
+
+install_missing() {
+  local missing=()
+  for p in "$@"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+  done
+  if [ ${#missing[@]} -gt 0 ]; then
+    echo "setup: installing ${missing[*]}"
+    $SUDO apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+  fi
+}
+
+build() {
+  local dir=${BUILD_DIR:-build}
+  cmake -S . -B "$dir" -G Ninja -DCMAKE_BUILD_TYPE=Release ${CMAKE_ARGS:-} >/dev/null
+  cmake --build "$dir" -j"$(nproc)"
+}
+
+for step in "$@"; do
+  case "$step" in
+    deps) install_missing "${BUILD_PKGS[@]}" ;;
+    checkers) install_missing "${CHECKER_PKGS[@]}" ;;
+    build) build ;;
+    *) echo "setup: unknown step $step (deps, checkers, build)" >&2; exit 2 ;;
+  esac
+done

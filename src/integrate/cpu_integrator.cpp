@@ -1,0 +1,131 @@
+// CPU integration that touches only what a frame sees.
+//
+// Pass 1 walks the depth image: for every valid pixel the segment [d - mu, d + mu] along its
+// ray is sampled (at most half a block apart) and the 8^3 blocks it passes through are
+// collected, each block once per frame (an atomic frame stamp per block). Pass 2 runs the
+// shared per-voxel update (core/tsdf_math.hpp) over the voxels of those blocks only, in
+// parallel over blocks. Each voxel is written by exactly one task and frames are applied in
+// order, so the result is identical for any thread count.
+#include "integrate/cpu_integrator.hpp"
+
+#include <tbb/blocked_range.h>
+#include <tbb/enumerable_thread_specific.h>
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <atomic>
+#include <vector>
+
+#include "core/tsdf_math.hpp"
+#include "integrate/frame_blocks.hpp"
+#include "integrate/frame_params.hpp"
+#include "scanforge/error.hpp"
+
+namespace scanforge {
+namespace {
+
+class CpuIntegrator final : public Integrator {
+ public:
+  CpuIntegrator(const VolumeGeometry& g, const IntegrationParams& p)
+      : volume_(g), params_(p), stamps_(g.block_count()) {
+    for (auto& s : stamps_) s.store(0, std::memory_order_relaxed);
+    pf_ = core_params(p);
+    grid_ = block_grid(g);
+  }
+
+  std::size_t integrate(const Frame& frame) override {
+    validate_frame(frame);
+    const core::CameraF cam = camera_of(frame);
+    const std::uint32_t stamp = ++frame_counter_;
+    const float* depth = frame.depth_m.data();
+    const std::uint8_t* conf = frame.confidence.empty() ? nullptr : frame.confidence.data();
+
+    // Pass 1: blocks near the measured surface.
+    const float block_m = float(volume_.geometry().voxel_size_m) * kBlockSide;
+    const int samples = core::segment_samples(pf_.trunc_m, block_m);
+    const float T_wc[12] = {
+        float(frame.T_world_camera.R.m[0][0]), float(frame.T_world_camera.R.m[0][1]),
+        float(frame.T_world_camera.R.m[0][2]), float(frame.T_world_camera.t.x),
+        float(frame.T_world_camera.R.m[1][0]), float(frame.T_world_camera.R.m[1][1]),
+        float(frame.T_world_camera.R.m[1][2]), float(frame.T_world_camera.t.y),
+        float(frame.T_world_camera.R.m[2][0]), float(frame.T_world_camera.R.m[2][1]),
+        float(frame.T_world_camera.R.m[2][2]), float(frame.T_world_camera.t.z)};
+    tbb::enumerable_thread_specific<std::vector<std::uint32_t>> lists;
+    tbb::parallel_for(tbb::blocked_range<int>(0, frame.height, 8), [&](const tbb::blocked_range<int>& r) {
+      auto& local = lists.local();
+      for (int v = r.begin(); v < r.end(); ++v) {
+        for (int u = 0; u < frame.width; ++u) {
+          const float d = depth[std::size_t(v) * frame.width + u];
+          if (!(d >= pf_.min_depth_m) || !(d <= pf_.max_depth_m)) continue;
+          if (conf && !(pf_.conf_weight[conf[std::size_t(v) * frame.width + u] > 2 ? 2 : conf[std::size_t(v) * frame.width + u]] > 0.0f)) continue;
+          const float rx = (float(u) - cam.cx) / cam.fx, ry = (float(v) - cam.cy) / cam.fy;
+          for (int s = 0; s < samples; ++s) {
+            const float z = d - pf_.trunc_m + 2.0f * pf_.trunc_m * float(s) / float(samples - 1);
+            if (z <= 0.0f) continue;
+            float xw, yw, zw;
+            core::transform_point(T_wc, rx * z, ry * z, z, xw, yw, zw);
+            const long long b = core::block_of_point(grid_, xw, yw, zw);
+            if (b < 0) continue;
+            if (stamps_[std::size_t(b)].exchange(stamp, std::memory_order_relaxed) != stamp)
+              local.push_back(std::uint32_t(b));
+          }
+        }
+      }
+    });
+    blocks_.clear();
+    for (auto& l : lists) blocks_.insert(blocks_.end(), l.begin(), l.end());
+    std::sort(blocks_.begin(), blocks_.end());
+
+    // Pass 2: the per-voxel update over the collected blocks.
+    const VolumeGeometry& g = volume_.geometry();
+    const int nbx = g.bx(), nby = g.by();
+    const float vs = float(g.voxel_size_m);
+    const float ox = float(g.origin_m.x), oy = float(g.origin_m.y), oz = float(g.origin_m.z);
+    Voxel* vox = volume_.data();
+    auto& touched = volume_.touched_blocks();
+    std::atomic<std::size_t> updated{0};
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, blocks_.size(), 4),
+                      [&](const tbb::blocked_range<std::size_t>& r) {
+      std::size_t n_up = 0;
+      for (std::size_t i = r.begin(); i < r.end(); ++i) {
+        const std::uint32_t b = blocks_[i];
+        touched[b] = 1;
+        const int bx = int(b % nbx), by = int((b / nbx) % nby), bz = int(b / (std::size_t(nbx) * nby));
+        const int x0 = bx * kBlockSide, y0 = by * kBlockSide, z0 = bz * kBlockSide;
+        const int x1 = std::min(x0 + kBlockSide, g.nx), y1 = std::min(y0 + kBlockSide, g.ny),
+                  z1 = std::min(z0 + kBlockSide, g.nz);
+        for (int z = z0; z < z1; ++z)
+          for (int y = y0; y < y1; ++y) {
+            Voxel* row = vox + volume_.index(0, y, z);
+            for (int x = x0; x < x1; ++x)
+              n_up += core::integrate_voxel(row[x].tsdf, row[x].weight, ox + vs * float(x),
+                                            oy + vs * float(y), oz + vs * float(z), cam, depth, conf, pf_);
+          }
+      }
+      updated.fetch_add(n_up, std::memory_order_relaxed);
+    });
+    return updated.load();
+  }
+
+  const TsdfVolume& volume() override { return volume_; }
+  Device device() const override { return Device::cpu; }
+  const IntegrationParams& params() const override { return params_; }
+
+ private:
+  TsdfVolume volume_;
+  IntegrationParams params_;
+  core::IntegrateParamsF pf_{};
+  core::BlockGridF grid_{};
+  std::vector<std::atomic<std::uint32_t>> stamps_;
+  std::vector<std::uint32_t> blocks_;
+  std::uint32_t frame_counter_ = 0;
+};
+
+}  // namespace
+
+std::unique_ptr<Integrator> make_cpu_integrator(const VolumeGeometry& geometry,
+                                                const IntegrationParams& params) {
+  return std::make_unique<CpuIntegrator>(geometry, params);
+}
+
+}  // namespace scanforge

@@ -1,0 +1,71 @@
+#pragma once
+// Conversions from the public, double-precision types to the float structs the per-voxel
+// kernels take. Shared by the CPU and CUDA backends so both run on identical inputs.
+#include <cmath>
+#include <string>
+
+#include "core/tsdf_math.hpp"
+#include "integrate/frame_blocks.hpp"
+#include "scanforge/error.hpp"
+#include "scanforge/frame.hpp"
+#include "scanforge/integrate.hpp"
+#include "scanforge/volume.hpp"
+
+namespace scanforge {
+
+inline core::IntegrateParamsF core_params(const IntegrationParams& p) {
+  if (!(p.truncation_m > 0) || !std::isfinite(p.truncation_m))
+    throw Error(ErrorKind::invalid_input, "truncation distance must be a positive number of metres");
+  if (!(p.max_weight > 0)) throw Error(ErrorKind::invalid_input, "the weight cap must be positive");
+  core::IntegrateParamsF f{};
+  f.trunc_m = float(p.truncation_m);
+  f.inv_trunc = 1.0f / f.trunc_m;
+  f.max_weight = p.max_weight;
+  f.min_depth_m = float(p.min_depth_m);
+  f.max_depth_m = float(p.max_depth_m);
+  f.conf_weight[0] = p.weight_low;
+  f.conf_weight[1] = p.weight_medium;
+  f.conf_weight[2] = p.weight_high;
+  return f;
+}
+
+inline core::BlockGridF block_grid(const VolumeGeometry& g) {
+  core::BlockGridF b{};
+  b.origin[0] = float(g.origin_m.x);
+  b.origin[1] = float(g.origin_m.y);
+  b.origin[2] = float(g.origin_m.z);
+  b.voxel_size = float(g.voxel_size_m);
+  b.inv_block_m = 1.0f / (b.voxel_size * kBlockSide);
+  b.nbx = g.bx();
+  b.nby = g.by();
+  b.nbz = g.bz();
+  return b;
+}
+
+inline void validate_frame(const Frame& f) {
+  if (f.width <= 0 || f.height <= 0 || f.depth_m.size() != std::size_t(f.width) * f.height)
+    throw Error(ErrorKind::invalid_input, "frame " + f.name + ": depth buffer does not match its size");
+  if (!f.confidence.empty() && f.confidence.size() != f.depth_m.size())
+    throw Error(ErrorKind::invalid_input, "frame " + f.name + ": confidence buffer does not match depth");
+  if (!(f.K.fx > 0) || !(f.K.fy > 0) || !std::isfinite(f.K.cx) || !std::isfinite(f.K.cy))
+    throw Error(ErrorKind::invalid_input, "frame " + f.name + ": invalid intrinsics");
+}
+
+/// World-to-camera float camera for the kernels.
+inline core::CameraF camera_of(const Frame& f) {
+  const Rigid3d T_cw = f.T_world_camera.inverse();
+  core::CameraF c{};
+  for (int r = 0; r < 3; ++r) {
+    for (int k = 0; k < 3; ++k) c.T_cw[r * 4 + k] = float(T_cw.R.m[r][k]);
+    c.T_cw[r * 4 + 3] = float(T_cw.t[r]);
+  }
+  c.fx = float(f.K.fx);
+  c.fy = float(f.K.fy);
+  c.cx = float(f.K.cx);
+  c.cy = float(f.K.cy);
+  c.width = f.width;
+  c.height = f.height;
+  return c;
+}
+
+}  // namespace scanforge

@@ -1,0 +1,105 @@
+// The finish step: extraction, the printer frame (millimetres, +Z up, resting on z = 0),
+// a final verification of the mesh exactly as it will be written (float32, file units), and
+// the atomic write. If the verification finds any defect nothing is written: the watertight
+// guarantee is checked, not assumed.
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+
+#include "scanforge/error.hpp"
+#include "scanforge/mesh.hpp"
+#include "scanforge/pipeline.hpp"
+
+namespace scanforge {
+namespace {
+using Clock = std::chrono::steady_clock;
+double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+/// Rotation taking unit vector `up` to +Z (exact for the ARKit +Y-up world).
+Mat3d rotation_up_to_z(Vec3d up) {
+  up = normalized(up);
+  Mat3d R;
+  if (std::fabs(up.x) < 1e-12 && std::fabs(up.z) < 1e-12 && up.y > 0) {
+    // (x, y, z) -> (x, -z, y)
+    R.m[0][0] = 1; R.m[0][1] = 0; R.m[0][2] = 0;
+    R.m[1][0] = 0; R.m[1][1] = 0; R.m[1][2] = -1;
+    R.m[2][0] = 0; R.m[2][1] = 1; R.m[2][2] = 0;
+    return R;
+  }
+  const Vec3d z{0, 0, 1};
+  Vec3d axis = cross(up, z);
+  double s = norm(axis), c = dot(up, z);
+  if (s < 1e-12) {
+    if (c > 0) return Mat3d::identity();
+    R.m[1][1] = -1; R.m[2][2] = -1;  // 180 degrees about x
+    return R;
+  }
+  axis = axis * (1.0 / s);
+  const double t = 1 - c;
+  const double x = axis.x, y = axis.y, w = axis.z;
+  R.m[0][0] = c + x * x * t;     R.m[0][1] = x * y * t - w * s; R.m[0][2] = x * w * t + y * s;
+  R.m[1][0] = y * x * t + w * s; R.m[1][1] = c + y * y * t;     R.m[1][2] = y * w * t - x * s;
+  R.m[2][0] = w * x * t - y * s; R.m[2][1] = w * y * t + x * s; R.m[2][2] = c + w * w * t;
+  return R;
+}
+}  // namespace
+
+Rigid3d printer_transform(const Mesh& mesh, const Vec3d& world_up) {
+  Rigid3d T;
+  T.R = rotation_up_to_z(world_up);
+  double lo[3] = {std::numeric_limits<double>::infinity(), std::numeric_limits<double>::infinity(),
+                  std::numeric_limits<double>::infinity()};
+  double hi[3] = {-lo[0], -lo[1], -lo[2]};
+  for (const Vec3f& p : mesh.positions) {
+    Vec3d q = T.R * to_d(p);
+    for (int a = 0; a < 3; ++a) {
+      lo[a] = std::min(lo[a], q[a]);
+      hi[a] = std::max(hi[a], q[a]);
+    }
+  }
+  if (mesh.positions.empty()) return T;
+  T.t = Vec3d{-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, -lo[2]};
+  return T;
+}
+
+FinishReport finish_volume(const TsdfVolume& volume, const FinishOptions& opt) {
+  FinishReport rep;
+  const MeshFormat fmt = mesh_format_from_path(opt.output);
+  auto t0 = Clock::now();
+  ExtractResult ex = extract_surface(volume, opt.extraction, opt.device);
+  rep.extract_s = seconds_since(t0);
+  rep.extraction = ex.stats;
+  rep.device = to_string(resolve_device(opt.device));
+
+  auto t1 = Clock::now();
+  Mesh out;
+  if (opt.world_frame) {
+    out = std::move(ex.mesh);
+  } else {
+    out = transformed(ex.mesh, printer_transform(ex.mesh, opt.world_up), 1000.0);
+  }
+  if (opt.verify) {
+    MeshCheckReport chk = check_mesh(out);
+    if (!chk.printable) {
+      std::string why;
+      for (const auto& p : chk.problems) why += (why.empty() ? "" : "; ") + p;
+      throw Error(ErrorKind::internal,
+                  opt.output.string() + ": not written: the extracted mesh failed its final check (" + why +
+                      "); please report this as a bug with the input");
+    }
+  }
+  write_mesh(opt.output, out, fmt);
+  rep.write_s = seconds_since(t1);
+  rep.vertices = out.positions.size();
+  rep.triangles = out.triangles.size();
+  return rep;
+}
+
+FinishReport remesh(const RemeshOptions& opt) {
+  (void)mesh_format_from_path(opt.finish.output);
+  TsdfVolume vol = load_volume(opt.volume, opt.limits);
+  return finish_volume(vol, opt.finish);
+}
+
+}  // namespace scanforge

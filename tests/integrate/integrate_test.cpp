@@ -1,0 +1,196 @@
+// The TSDF update rule, confidence weighting and the CPU integrator against analytic depth maps.
+#include <gtest/gtest.h>
+#include <tbb/global_control.h>
+
+#include <cmath>
+#include <cstring>
+
+#include "core/tsdf_math.hpp"
+#include "scanforge/error.hpp"
+#include "integrate/cpu_integrator.hpp"
+#include "scanforge/integrate.hpp"
+#include "scanforge/volume.hpp"
+
+using namespace scanforge;
+
+namespace {
+core::IntegrateParamsF params_f(float mu = 0.01f, float cap = 255.0f) {
+  core::IntegrateParamsF p{};
+  p.trunc_m = mu;
+  p.inv_trunc = 1.0f / mu;
+  p.max_weight = cap;
+  p.min_depth_m = 0.1f;
+  p.max_depth_m = 5.0f;
+  p.conf_weight[0] = 0.2f;
+  p.conf_weight[1] = 0.6f;
+  p.conf_weight[2] = 1.0f;
+  return p;
+}
+
+// A camera at the world origin looking along +z (CV axes), seeing a fronto-parallel plane.
+Frame plane_frame(float depth_m, int w = 64, int h = 48, std::uint8_t conf = 2, bool with_conf = true) {
+  Frame f;
+  f.name = "plane";
+  f.width = w;
+  f.height = h;
+  f.depth_m.assign(std::size_t(w) * h, depth_m);
+  if (with_conf) f.confidence.assign(std::size_t(w) * h, conf);
+  f.K = {50.0, 50.0, (w - 1) / 2.0, (h - 1) / 2.0, w, h};
+  f.T_world_camera = Rigid3d::identity();
+  return f;
+}
+
+VolumeGeometry small_grid(double vs = 0.005) {
+  VolumeGeometry g;
+  g.voxel_size_m = vs;
+  g.nx = 24;
+  g.ny = 24;
+  g.nz = 40;
+  g.origin_m = {-0.06, -0.06, 0.4};
+  return g;
+}
+}  // namespace
+
+TEST(TsdfUpdate, RunningAverageMatchesPaperFormula) {
+  auto p = params_f(0.01f, 255.0f);
+  float tsdf = 1.0f, weight = 0.0f;
+  // First observation replaces the initial value entirely.
+  core::tsdf_update(tsdf, weight, 0.005f, 1.0f, p);
+  EXPECT_FLOAT_EQ(tsdf, 0.5f);
+  EXPECT_FLOAT_EQ(weight, 1.0f);
+  // Second observation with weight 3: (1*0.5 + 3*(-0.2)) / 4.
+  core::tsdf_update(tsdf, weight, -0.002f, 3.0f, p);
+  EXPECT_NEAR(tsdf, (0.5f - 0.6f) / 4.0f, 1e-6);
+  EXPECT_FLOAT_EQ(weight, 4.0f);
+  // Clamping to [-1, 1] beyond the truncation band.
+  float t2 = 0, w2 = 0;
+  core::tsdf_update(t2, w2, 0.5f, 1.0f, p);
+  EXPECT_FLOAT_EQ(t2, 1.0f);
+  core::tsdf_update(t2, w2, -0.5f, 1.0f, p);
+  EXPECT_FLOAT_EQ(t2, 0.0f);
+}
+
+TEST(TsdfUpdate, WeightIsCapped) {
+  auto p = params_f(0.01f, 10.0f);
+  float tsdf = 1.0f, weight = 0.0f;
+  for (int i = 0; i < 100; ++i) core::tsdf_update(tsdf, weight, 0.0f, 1.0f, p);
+  EXPECT_FLOAT_EQ(weight, 10.0f);
+  EXPECT_NEAR(tsdf, 0.0f, 1e-6);
+}
+
+TEST(TsdfUpdate, ConfidenceSelectsWeightAndHiddenVoxelsAreSkipped) {
+  auto p = params_f(0.01f);
+  core::CameraF cam{};
+  const float I[12] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0};
+  std::memcpy(cam.T_cw, I, sizeof I);
+  cam.fx = cam.fy = 10;
+  cam.cx = cam.cy = 0;
+  cam.width = cam.height = 1;
+  float depth = 1.0f;
+  for (std::uint8_t c = 0; c < 3; ++c) {
+    float tsdf = 1.0f, weight = 0.0f;
+    ASSERT_TRUE(core::integrate_voxel(tsdf, weight, 0, 0, 0.995f, cam, &depth, &c, p));
+    EXPECT_FLOAT_EQ(weight, p.conf_weight[c]);
+    EXPECT_NEAR(tsdf, 0.5f, 1e-5);
+  }
+  // Without a confidence map every pixel counts as high.
+  float tsdf = 1.0f, weight = 0.0f;
+  ASSERT_TRUE(core::integrate_voxel(tsdf, weight, 0, 0, 0.995f, cam, &depth, nullptr, p));
+  EXPECT_FLOAT_EQ(weight, 1.0f);
+  // More than mu behind the surface: untouched.
+  tsdf = 1.0f, weight = 0.0f;
+  EXPECT_FALSE(core::integrate_voxel(tsdf, weight, 0, 0, 1.02f, cam, &depth, nullptr, p));
+  EXPECT_EQ(weight, 0.0f);
+  // Depth outside the range: ignored.
+  float far = 9.0f;
+  EXPECT_FALSE(core::integrate_voxel(tsdf, weight, 0, 0, 8.99f, cam, &far, nullptr, p));
+  // Invalid depth (0): ignored.
+  float zero = 0.0f;
+  EXPECT_FALSE(core::integrate_voxel(tsdf, weight, 0, 0, 0.5f, cam, &zero, nullptr, p));
+}
+
+TEST(CpuIntegrator, PlaneGivesAnalyticTsdfNearTheSurface) {
+  VolumeGeometry g = small_grid();
+  IntegrationParams ip;
+  ip.truncation_m = 0.02;
+  auto integ = make_cpu_integrator(g, ip);
+  const float D = 0.5f;
+  Frame f = plane_frame(D);
+  for (int i = 0; i < 3; ++i) EXPECT_GT(integ->integrate(f), 0u);
+  const TsdfVolume& v = integ->volume();
+  int checked = 0;
+  for (int z = 0; z < g.nz; ++z) {
+    double zc = g.origin_m.z + z * g.voxel_size_m;
+    double sdf = D - zc;
+    const Voxel& vx = v.at(g.nx / 2, g.ny / 2, z);
+    if (sdf < -ip.truncation_m - 1e-6) {
+      EXPECT_EQ(vx.weight, 0.0f) << "voxel behind the band must stay unobserved, z=" << zc;
+    } else if (std::fabs(sdf) < ip.truncation_m * 0.99) {
+      EXPECT_FLOAT_EQ(vx.weight, 3.0f);
+      EXPECT_NEAR(vx.tsdf, sdf / ip.truncation_m, 1e-4) << "z=" << zc;
+      ++checked;
+    }
+  }
+  EXPECT_GE(checked, 6);
+}
+
+TEST(CpuIntegrator, TouchesOnlyBlocksNearTheSurface) {
+  VolumeGeometry g = small_grid();
+  g.nz = 160;  // 0.8 m deep
+  IntegrationParams ip;
+  ip.truncation_m = 0.01;
+  auto integ = make_cpu_integrator(g, ip);
+  integ->integrate(plane_frame(0.6f));
+  const auto& touched = integ->volume().touched_blocks();
+  std::size_t n = 0;
+  for (auto t : touched) n += t != 0;
+  // The plane crosses at most 2 block layers in z; all x/y blocks of those layers.
+  EXPECT_GT(n, 0u);
+  EXPECT_LE(n, std::size_t(g.bx()) * g.by() * 2);
+  // Voxels far in front of the plane were not visited at all.
+  EXPECT_EQ(integ->volume().at(12, 12, 10).weight, 0.0f);
+}
+
+TEST(CpuIntegrator, SameVolumeForAnyThreadCount) {
+  VolumeGeometry g = small_grid();
+  IntegrationParams ip;
+  ip.truncation_m = 0.015;
+  auto run = [&](int threads) {
+    tbb::global_control c(tbb::global_control::max_allowed_parallelism, threads);
+    auto integ = make_cpu_integrator(g, ip);
+    for (int i = 0; i < 5; ++i) {
+      Frame f = plane_frame(0.45f + 0.01f * i);
+      // A tilted camera for variety.
+      double a = 0.05 * i;
+      f.T_world_camera.R.m[0][0] = std::cos(a);
+      f.T_world_camera.R.m[0][2] = std::sin(a);
+      f.T_world_camera.R.m[2][0] = -std::sin(a);
+      f.T_world_camera.R.m[2][2] = std::cos(a);
+      integ->integrate(f);
+    }
+    const TsdfVolume& v = integ->volume();
+    return std::vector<Voxel>(v.data(), v.data() + v.size());
+  };
+  auto a = run(1), b = run(2), c = run(16);
+  ASSERT_EQ(a.size(), b.size());
+  EXPECT_EQ(0, std::memcmp(a.data(), b.data(), a.size() * sizeof(Voxel)));
+  EXPECT_EQ(0, std::memcmp(a.data(), c.data(), a.size() * sizeof(Voxel)));
+}
+
+TEST(VolumeGeometry, RefusesVolumesOverTheBudgetWithAVoxelSizeThatFits) {
+  Box3d box{{0, 0, 0}, {1, 1, 1}};
+  try {
+    geometry_for_box(box, 0.001, std::size_t(64) << 20);
+    FAIL() << "expected limit_exceeded";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.kind(), ErrorKind::limit_exceeded);
+    std::string msg = e.what();
+    EXPECT_NE(msg.find("--voxel"), std::string::npos) << msg;
+    // The suggested voxel size really fits.
+    double suggested = std::stod(msg.substr(msg.find("--voxel ") + 8));
+    EXPECT_NO_THROW(geometry_for_box(box, suggested, std::size_t(64) << 20));
+  }
+  VolumeGeometry g = geometry_for_box(box, 0.01, std::size_t(64) << 20);
+  EXPECT_EQ(g.nx, 101);
+  EXPECT_NEAR(g.bounds().max.x - g.bounds().min.x, 1.0, 1e-9);
+}
