@@ -83,16 +83,27 @@ scanforge_module(integrate DEPS sf_volume)
 scanforge_module(sim DEPS sf_mesh sf_image sf_io)
 scanforge_module(backend DIRS backend/cpu DEPS sf_integrate sf_extract sf_capture)
 scanforge_module(pipeline DEPS sf_backend sf_capture sf_sim)
+# The per-voxel math is shared with the CUDA backend: no contraction into FMA, so that both
+# round identically whatever -march a user builds with.
+foreach(t sf_integrate sf_extract)
+  if(TARGET ${t})
+    get_target_property(type ${t} TYPE)
+    if(NOT type STREQUAL "INTERFACE_LIBRARY")
+      target_compile_options(${t} PRIVATE -ffp-contract=off)
+    endif()
+  endif()
+endforeach()
 scanforge_module(session DEPS sf_pipeline)
 
 if(SCANFORGE_HAVE_CUDA)
   file(GLOB SCANFORGE_CUDA_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/backend/cuda/*.cu)
   if(SCANFORGE_CUDA_SOURCES)
     add_library(sf_cuda STATIC ${SCANFORGE_CUDA_SOURCES})
-    set_target_properties(sf_cuda PROPERTIES CUDA_STANDARD 20 POSITION_INDEPENDENT_CODE ON
+    set_target_properties(sf_cuda PROPERTIES CUDA_STANDARD 17 POSITION_INDEPENDENT_CODE ON
       CUDA_RUNTIME_LIBRARY Static)
     target_include_directories(sf_cuda PRIVATE ${PROJECT_SOURCE_DIR}/include ${PROJECT_SOURCE_DIR}/src)
-    target_compile_options(sf_cuda PRIVATE --expt-relaxed-constexpr -lineinfo)
+    # --fmad=false: the per-voxel math must round exactly as on the CPU (parity tests).
+    target_compile_options(sf_cuda PRIVATE --expt-relaxed-constexpr -lineinfo --fmad=false)
     target_link_libraries(sf_cuda PUBLIC sf_volume sf_mesh sf_extract)
     target_compile_definitions(sf_backend PRIVATE SCANFORGE_HAVE_CUDA=1)
     target_link_libraries(sf_backend PUBLIC sf_cuda)

@@ -40,7 +40,7 @@ void register_fn(CLI::App& app) {
     o.volume = a->volume;
     o.finish.output = a->output;
     o.finish.world_frame = a->world_frame;
-    o.finish.world_up = parse_up(a->up);
+    o.finish.up_in_volume = parse_up(a->up);
     a->ex.apply(o.finish.extraction);
     o.finish.device = parse_device(a->ex.device);
     set_cpu_threads(a->ex.threads);

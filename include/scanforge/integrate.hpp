@@ -29,8 +29,13 @@ struct IntegrationParams {
 class Integrator {
  public:
   virtual ~Integrator() = default;
-  /// Fuses one frame. Returns the number of voxels updated.
+  /// Fuses one frame and waits for it. Returns the number of voxels it updated.
   virtual std::size_t integrate(const Frame& frame) = 0;
+  /// Queues one frame; a GPU backend returns before the work is done (the frame's buffers may be
+  /// reused at once). The CPU backend simply integrates.
+  virtual void integrate_async(const Frame& frame) { (void)integrate(frame); }
+  /// Voxel updates over all frames so far (waits for queued work).
+  virtual std::size_t total_updates() = 0;
   /// The volume as integrated so far (a GPU backend downloads it first).
   virtual const TsdfVolume& volume() = 0;
   virtual Device device() const = 0;

@@ -63,7 +63,11 @@ struct FinishOptions {
   ExtractParams extraction;
   Device device = Device::auto_select;
   bool world_frame = false;         ///< metres in the capture's world frame instead of printer mm
-  Vec3d world_up{0, 1, 0};          ///< used for the printer frame
+  /// The volume's pose in the capture's world: mesh_world = T_world_volume * mesh_volume.
+  /// Identity for volumes that are axis-aligned in the world (reconstruct); the scan session's
+  /// box is aligned with the support plane instead.
+  Rigid3d T_world_volume = Rigid3d::identity();
+  Vec3d up_in_volume{0, 1, 0};      ///< "up" in volume coordinates, for the printer frame
   bool verify = true;               ///< re-check the final (float, file-unit) mesh before writing
 };
 

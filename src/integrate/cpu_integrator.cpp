@@ -104,8 +104,10 @@ class CpuIntegrator final : public Integrator {
       }
       updated.fetch_add(n_up, std::memory_order_relaxed);
     });
+    total_ += updated.load();
     return updated.load();
   }
+  std::size_t total_updates() override { return total_; }
 
   const TsdfVolume& volume() override { return volume_; }
   Device device() const override { return Device::cpu; }
@@ -119,6 +121,7 @@ class CpuIntegrator final : public Integrator {
   std::vector<std::atomic<std::uint32_t>> stamps_;
   std::vector<std::uint32_t> blocks_;
   std::uint32_t frame_counter_ = 0;
+  std::size_t total_ = 0;
 };
 
 }  // namespace

@@ -75,9 +75,9 @@ FinishReport finish_volume(const TsdfVolume& volume, const FinishOptions& opt) {
   auto t1 = Clock::now();
   Mesh out;
   if (opt.world_frame) {
-    out = std::move(ex.mesh);
+    out = transformed(ex.mesh, opt.T_world_volume, 1.0);
   } else {
-    out = transformed(ex.mesh, printer_transform(ex.mesh, opt.world_up), 1000.0);
+    out = transformed(ex.mesh, printer_transform(ex.mesh, opt.up_in_volume), 1000.0);
   }
   if (opt.verify) {
     MeshCheckReport chk = check_mesh(out);

@@ -155,8 +155,8 @@ ReconstructReport reconstruct(const ReconstructOptions& opt, const ProgressFn& p
   fo.extraction = opt.extraction;
   fo.device = opt.device;
   fo.world_frame = opt.world_frame;
-  fo.world_up = rep.capture.world_up ? *rep.capture.world_up : up_from_sum(up_sum);
-  if (fo.extraction.support_face < 0) fo.extraction.support_face = support_face_for_up(fo.world_up);
+  fo.up_in_volume = rep.capture.world_up ? *rep.capture.world_up : up_from_sum(up_sum);
+  if (fo.extraction.support_face < 0) fo.extraction.support_face = support_face_for_up(fo.up_in_volume);
   if (progress) progress("extract", 0.0);
   FinishReport fr = finish_volume(vol, fo);
   if (progress) progress("write", 1.0);

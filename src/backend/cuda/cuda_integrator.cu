@@ -1,0 +1,104 @@
+// CUDA integration: the same two passes as the CPU backend (src/integrate/cpu_integrator.cpp),
+// on the same per-voxel math (src/core/tsdf_math.hpp, compiled here for the device with FMA
+// contraction off, so every voxel gets bitwise the CPU's value).
+//
+// Per frame, on one explicit stream and without any host synchronisation:
+//   1. the depth (and confidence) image is copied from a pinned staging buffer (two slots, so
+//      the host fills the next frame's slot while the GPU works on this one);
+//   2. mark_blocks: one thread per pixel samples its +-mu segment and appends every block it
+//      passes through to a device list, once per frame (atomicExch on a per-block frame stamp);
+//   3. integrate_blocks: a persistent grid walks that list, one 8^3 block per CUDA block of
+//      512 threads, one voxel per thread.
+// Only blocks near the measured surface are touched, so the cost follows what the frame sees,
+// not the size of the grid.
+#include <cuda_runtime.h>
+
+#include <cstring>
+#include <memory>
+
+#include "backend/cuda/cuda_check.hpp"
+#include "backend/cuda/cuda_integrator.cuh"
+#include "backend/cuda_backend.hpp"
+#include "core/tsdf_math.hpp"
+#include "integrate/frame_blocks.hpp"
+#include "integrate/frame_params.hpp"
+
+namespace scanforge::cuda {
+
+
+
+__global__ void mark_blocks(const float* __restrict__ depth, const std::uint8_t* __restrict__ conf,
+                            FrameArgs fa, core::IntegrateParamsF p, core::BlockGridF g,
+                            unsigned* __restrict__ stamps, unsigned* __restrict__ list,
+                            unsigned* __restrict__ count, unsigned capacity) {
+  const int u = blockIdx.x * blockDim.x + threadIdx.x;
+  const int v = blockIdx.y * blockDim.y + threadIdx.y;
+  if (u >= fa.cam.width || v >= fa.cam.height) return;
+  const int pix = v * fa.cam.width + u;
+  const float d = depth[pix];
+  if (!(d >= p.min_depth_m) || !(d <= p.max_depth_m)) return;
+  if (conf && !(p.conf_weight[conf[pix] > 2 ? 2 : conf[pix]] > 0.0f)) return;
+  const float rx = (float(u) - fa.cam.cx) / fa.cam.fx, ry = (float(v) - fa.cam.cy) / fa.cam.fy;
+  for (int s = 0; s < fa.samples; ++s) {
+    const float z = d - p.trunc_m + 2.0f * p.trunc_m * float(s) / float(fa.samples - 1);
+    if (z <= 0.0f) continue;
+    float xw, yw, zw;
+    core::transform_point(fa.T_wc, rx * z, ry * z, z, xw, yw, zw);
+    const long long b = core::block_of_point(g, xw, yw, zw);
+    if (b < 0) continue;
+    if (atomicExch(&stamps[b], fa.stamp) != fa.stamp) {
+      const unsigned slot = atomicAdd(count, 1u);
+      if (slot < capacity) list[slot] = unsigned(b);
+    }
+  }
+}
+
+__global__ void __launch_bounds__(512) integrate_blocks(Voxel* __restrict__ vox, std::uint8_t* __restrict__ touched,
+                                 const float* __restrict__ depth, const std::uint8_t* __restrict__ conf, FrameArgs fa,
+                                 core::IntegrateParamsF p, int nx, int ny, int nz, int nbx, int nby, float ox,
+                                 float oy, float oz, float vs, const unsigned* __restrict__ list,
+                                 const unsigned* __restrict__ count, unsigned long long* __restrict__ updated) {
+  const unsigned n = *count;
+  const int lx = threadIdx.x & 7, ly = (threadIdx.x >> 3) & 7, lz = threadIdx.x >> 6;
+  unsigned local = 0;
+  for (unsigned i = blockIdx.x; i < n; i += gridDim.x) {
+    const unsigned b = list[i];
+    const int bx = int(b % unsigned(nbx)), by = int((b / unsigned(nbx)) % unsigned(nby)),
+              bz = int(b / (unsigned(nbx) * unsigned(nby)));
+    if (threadIdx.x == 0) touched[b] = 1;
+    const int x = bx * 8 + lx, y = by * 8 + ly, z = bz * 8 + lz;
+    if (x < nx && y < ny && z < nz) {
+      Voxel& vx = vox[std::size_t(x) + std::size_t(nx) * (std::size_t(y) + std::size_t(ny) * z)];
+      float t = vx.tsdf, w = vx.weight;
+      if (core::integrate_voxel(t, w, ox + vs * float(x), oy + vs * float(y), oz + vs * float(z), fa.cam, depth,
+                                conf, p)) {
+        vx.tsdf = t;
+        vx.weight = w;
+        ++local;
+      }
+    }
+  }
+  if (local) atomicAdd(updated, (unsigned long long)local);
+}
+
+__global__ void init_volume(Voxel* vox, std::size_t n) {
+  for (std::size_t i = blockIdx.x * std::size_t(blockDim.x) + threadIdx.x; i < n;
+       i += std::size_t(gridDim.x) * blockDim.x)
+    vox[i] = Voxel{1.0f, 0.0f};
+}
+
+
+bool available() {
+  int n = 0;
+  if (cudaGetDeviceCount(&n) != cudaSuccess) {
+    cudaGetLastError();
+    return false;
+  }
+  return n > 0;
+}
+
+std::unique_ptr<Integrator> make_integrator(const VolumeGeometry& geometry, const IntegrationParams& params) {
+  return std::make_unique<CudaIntegrator>(geometry, params);
+}
+
+}  // namespace scanforge::cuda

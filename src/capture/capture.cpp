@@ -1,0 +1,260 @@
+// open_capture: layout detection, the skip rules common to every layout, and frame streaming.
+//
+// Users point ScanForge at whatever folder their app exported, so the layout is detected from
+// the folder's contents rather than asked for, and every way a folder can be wrong gets its own
+// one-line message naming the file. Only poses and metadata are read when the capture is
+// opened (plus the first usable depth map, whose size the intrinsics are rescaled to); depth
+// maps are then decoded one at a time by next(), so memory stays flat for captures of any
+// length. Depth is stored as float metres with 0 for "no reading", whatever the source's
+// convention (0, 65535 or NaN).
+#include <cmath>
+#include <utility>
+
+#include "capture/capture_internal.hpp"
+#include "image/image_io.hpp"
+
+namespace scanforge {
+
+const char* to_string(SkipReason r) {
+  switch (r) {
+    case SkipReason::non_finite_pose: return "non_finite_pose";
+    case SkipReason::non_rigid_rotation: return "non_rigid_rotation";
+    case SkipReason::tracking_not_started: return "tracking_not_started";
+    case SkipReason::missing_pose: return "missing_pose";
+  }
+  return "unknown";
+}
+
+namespace capture_detail {
+namespace {
+
+std::string size_text(int w, int h) { return std::to_string(w) + "x" + std::to_string(h); }
+
+void finalize(CaptureData& d, const Limits& limits) {
+  mark_tracking_not_started(d.frames);
+  CaptureInfo& info = d.info;
+  info.frames_listed = d.frames.size();
+  info.frames_usable = 0;
+  info.skipped.clear();
+  const ListedFrame* first = nullptr;
+  for (const ListedFrame& f : d.frames) {
+    if (f.skip) {
+      ++info.skipped[*f.skip];
+    } else {
+      ++info.frames_usable;
+      if (!first) first = &f;
+    }
+  }
+  if (!first) {
+    std::string reasons;
+    for (auto& [reason, n] : info.skipped) {
+      if (!reasons.empty()) reasons += ", ";
+      reasons += std::string(to_string(reason)) + ": " + std::to_string(n);
+    }
+    throw Error(ErrorKind::invalid_input, info.root.string() + ": no usable frame: " +
+                                              std::to_string(info.frames_listed) + " frames listed, all skipped (" +
+                                              reasons + ")");
+  }
+
+  // The first usable depth map fixes the capture's depth size (never hard-coded per layout).
+  if (d.format == DepthFormat::png_u16_mm) {
+    auto img = image::read_png_u16(first->depth_path, limits);
+    info.depth_width = img.width;
+    info.depth_height = img.height;
+  } else {
+    auto img = image::read_exr_depth(first->depth_path, limits);
+    info.depth_width = img.width;
+    info.depth_height = img.height;
+  }
+  if (d.metadata_depth_size &&
+      (d.metadata_depth_size->first != info.depth_width || d.metadata_depth_size->second != info.depth_height))
+    throw Error(ErrorKind::invalid_input,
+                first->depth_path.string() + ": wrong image size: " + size_text(info.depth_width, info.depth_height) +
+                    ", but " + d.metadata_path.string() + " says the depth maps are " +
+                    size_text(d.metadata_depth_size->first, d.metadata_depth_size->second) + " (dw x dh)");
+
+  const double sx = d.source_width > 0 ? info.depth_width / d.source_width : 1.0;
+  const double sy = d.source_height > 0 ? info.depth_height / d.source_height : 1.0;
+  for (ListedFrame& f : d.frames) {
+    f.K.fx *= sx;
+    f.K.cx *= sx;
+    f.K.fy *= sy;
+    f.K.cy *= sy;
+    f.K.width = info.depth_width;
+    f.K.height = info.depth_height;
+  }
+}
+
+class FolderSource final : public CaptureSource {
+ public:
+  FolderSource(CaptureData data, const CaptureOptions& options)
+      : d_(std::move(data)), limits_(options.limits), scale_override_(options.depth_scale_override) {
+    for (std::size_t i = 0; i < d_.frames.size(); ++i)
+      if (!d_.frames[i].skip) usable_.push_back(i);
+  }
+
+  const CaptureInfo& info() const override { return d_.info; }
+
+  void rewind() override { cursor_ = 0; }
+
+  bool next(Frame& out) override {
+    if (cursor_ >= usable_.size()) return false;
+    const std::size_t listed_index = usable_[cursor_];
+    // Advance first: after a corrupt frame throws, the following call moves on to the next one.
+    ++cursor_;
+    const ListedFrame& f = d_.frames[listed_index];
+    const int W = d_.info.depth_width, H = d_.info.depth_height;
+    const std::size_t n = std::size_t(W) * std::size_t(H);
+
+    if (d_.format == DepthFormat::png_u16_mm) {
+      image::ImageU16 img = image::read_png_u16(f.depth_path, limits_);
+      check_size(f.depth_path, img.width, img.height);
+      const double scale = scale_override_ > 0 ? scale_override_ : 0.001;
+      const bool drop_max = d_.png_65535_invalid;
+      out.depth_m.resize(n);
+      for (std::size_t i = 0; i < n; ++i) {
+        const std::uint16_t v = img.pixels[i];
+        out.depth_m[i] = (v == 0 || (drop_max && v == 65535)) ? 0.0f : float(double(v) * scale);
+      }
+    } else {
+      image::ImageF32 img = image::read_exr_depth(f.depth_path, limits_);
+      check_size(f.depth_path, img.width, img.height);
+      const double scale = scale_override_ > 0 ? scale_override_ : 1.0;
+      out.depth_m.resize(n);
+      for (std::size_t i = 0; i < n; ++i) {
+        const float v = img.pixels[i];
+        out.depth_m[i] = (std::isfinite(v) && v > 0) ? (scale == 1.0 ? v : float(double(v) * scale)) : 0.0f;
+        if (!std::isfinite(out.depth_m[i])) out.depth_m[i] = 0.0f;
+      }
+    }
+
+    if (!f.confidence_path.empty()) {
+      image::ImageU8 c = image::read_png_u8(f.confidence_path, limits_);
+      if (c.width != W || c.height != H)
+        throw Error(ErrorKind::invalid_input, f.confidence_path.string() + ": wrong image size: confidence map is " +
+                                                  size_text(c.width, c.height) + ", its depth map is " +
+                                                  size_text(W, H));
+      // ARKit's 0/1/2 is stored as is; a 0..255 scale (0/127/255) is mapped to thirds.
+      std::uint8_t vmax = 0;
+      for (std::uint8_t v : c.pixels) vmax = v > vmax ? v : vmax;
+      out.confidence.resize(n);
+      for (std::size_t i = 0; i < n; ++i) {
+        const std::uint8_t v = c.pixels[i];
+        out.confidence[i] = vmax <= 2 ? v : (v < 85 ? 0 : (v < 170 ? 1 : 2));
+      }
+    } else {
+      out.confidence.clear();
+    }
+
+    out.index = listed_index;
+    out.name = f.name;
+    out.timestamp_s = f.timestamp_s;
+    out.width = W;
+    out.height = H;
+    out.K = f.K;
+    out.T_world_camera = f.T_world_camera;
+    return true;
+  }
+
+ private:
+  void check_size(const fs::path& path, int w, int h) const {
+    if (w != d_.info.depth_width || h != d_.info.depth_height)
+      throw Error(ErrorKind::invalid_input,
+                  path.string() + ": wrong image size: " + size_text(w, h) + ", expected " +
+                      size_text(d_.info.depth_width, d_.info.depth_height) + " like the capture's first depth map");
+  }
+
+  CaptureData d_;
+  Limits limits_;
+  double scale_override_;
+  std::vector<std::size_t> usable_;
+  std::size_t cursor_ = 0;
+};
+
+struct FolderScan {
+  bool depth_dir = false, depth_exr = false, depth_png = false, depth_npy = false;
+  bool metadata_json = false, odometry_csv = false, camera_matrix_csv = false, confidence_dir = false;
+  bool frames_7s = false, markers_7s = false;
+};
+
+bool ends_with(const std::string& s, std::string_view suffix) {
+  return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
+}
+
+void scan_7s_dir(const fs::path& dir, FolderScan& s) {
+  std::error_code ec;
+  for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
+    const std::string n = it->path().filename().string();
+    if (n.rfind("frame-", 0) != 0) continue;
+    if (ends_with(n, ".depth.png")) s.frames_7s = true;
+    if (ends_with(n, ".pose.txt") || ends_with(n, ".color.jpg") || ends_with(n, ".color.png")) s.markers_7s = true;
+    if (s.frames_7s) return;
+  }
+}
+
+FolderScan scan_folder(const fs::path& folder) {
+  FolderScan s;
+  std::error_code ec;
+  auto exists = [&](const char* name) { return fs::exists(folder / name, ec); };
+  s.metadata_json = exists("metadata.json");
+  s.odometry_csv = exists("odometry.csv");
+  s.camera_matrix_csv = exists("camera_matrix.csv");
+  s.confidence_dir = fs::is_directory(folder / "confidence", ec);
+  s.markers_7s = exists("camera-intrinsics.txt");
+  const fs::path depth = folder / "depth";
+  s.depth_dir = fs::is_directory(depth, ec);
+  if (s.depth_dir) {
+    for (fs::directory_iterator it(depth, ec), end; !ec && it != end; it.increment(ec)) {
+      const std::string n = it->path().filename().string();
+      if (ends_with(n, ".exr")) s.depth_exr = true;
+      else if (ends_with(n, ".png")) s.depth_png = true;
+      else if (ends_with(n, ".npy")) s.depth_npy = true;
+      if (s.depth_exr && s.depth_png) break;
+    }
+  }
+  scan_7s_dir(folder, s);
+  for (fs::directory_iterator it(folder, ec), end; !ec && it != end && !s.frames_7s; it.increment(ec)) {
+    std::error_code ec2;
+    if (it->path().filename().string().rfind("seq-", 0) == 0 && it->is_directory(ec2)) {
+      s.markers_7s = true;
+      scan_7s_dir(it->path(), s);
+    }
+  }
+  return s;
+}
+
+}  // namespace
+}  // namespace capture_detail
+
+std::unique_ptr<CaptureSource> open_capture(const std::filesystem::path& folder, const CaptureOptions& options) {
+  namespace fs = std::filesystem;
+  using namespace capture_detail;
+  std::error_code ec;
+  if (!fs::exists(folder, ec))
+    throw Error(ErrorKind::invalid_input, folder.string() + ": capture folder not found");
+  if (!fs::is_directory(folder, ec))
+    throw Error(ErrorKind::invalid_input,
+                folder.string() + ": not a folder: expected the folder a capture app exported (Stray Scanner, "
+                                  "Record3D EXR export, 7-Scenes/3DMatch)");
+  const Limits& limits = options.limits;
+  const FolderScan s = scan_folder(folder);
+
+  CaptureData d;
+  if (s.depth_exr || (s.metadata_json && !s.odometry_csv && !s.camera_matrix_csv)) {
+    d = open_record3d(folder, limits);
+  } else if (s.odometry_csv || s.camera_matrix_csv || s.confidence_dir) {
+    d = open_stray(folder, limits);
+  } else if (s.frames_7s || s.markers_7s) {
+    d = open_7scenes(folder, limits);
+  } else if (!s.depth_png && !s.depth_npy && has_colour_files(folder)) {
+    throw_no_depth(folder);
+  } else {
+    throw Error(ErrorKind::invalid_input,
+                folder.string() + ": unknown capture layout: expected Stray Scanner (depth/ + odometry.csv), "
+                                  "Record3D (depth/*.exr + metadata.json) or 7-Scenes/3DMatch (frame-*.depth.png)");
+  }
+  finalize(d, limits);
+  return std::make_unique<FolderSource>(std::move(d), options);
+}
+
+}  // namespace scanforge

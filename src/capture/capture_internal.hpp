@@ -1,0 +1,99 @@
+#pragma once
+// Internal pieces shared by the capture readers: the per-layout openers list frames and
+// parse poses/intrinsics; capture.cpp applies the common skip rules, probes the depth size,
+// rescales intrinsics and streams frames.
+#include <cstdint>
+#include <filesystem>
+#include <limits>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "scanforge/capture.hpp"
+#include "scanforge/error.hpp"
+#include "scanforge/frame.hpp"
+#include "scanforge/geometry.hpp"
+#include "scanforge/limits.hpp"
+
+namespace scanforge::capture_detail {
+namespace fs = std::filesystem;
+
+enum class DepthFormat {
+  png_u16_mm,  ///< uint16 PNG, millimetres, 0 invalid
+  exr_f32_m,   ///< float EXR, metres, NaN/inf/<=0 invalid
+};
+
+/// One depth frame found in the folder, before it is read.
+struct ListedFrame {
+  long long id = 0;                  ///< numeric id from the file name
+  std::string name;                  ///< Frame::name
+  fs::path depth_path;
+  fs::path confidence_path;          ///< empty: no confidence for this frame
+  double timestamp_s = std::numeric_limits<double>::quiet_NaN();
+  /// Intrinsics as stored by the source, at CaptureData::source_width x source_height;
+  /// rescaled to the depth resolution by finalize().
+  CameraIntrinsics K;
+  Rigid3d T_world_camera;            ///< c2w, CV camera axes
+  std::optional<SkipReason> skip;    ///< set when the frame will not be returned
+};
+
+struct CaptureData {
+  CaptureInfo info;
+  DepthFormat format = DepthFormat::png_u16_mm;
+  bool png_65535_invalid = false;    ///< Kinect datasets mark "no reading" as 65535
+  /// Resolution the intrinsics refer to (pixels); 0 = already at the depth resolution.
+  double source_width = 0, source_height = 0;
+  /// Depth size stated by metadata (Record3D "dw"/"dh"), checked against the images.
+  std::optional<std::pair<int, int>> metadata_depth_size;
+  fs::path metadata_path;
+  std::vector<ListedFrame> frames;   ///< every listed frame, in capture order
+};
+
+// ---- layouts (each returns frames with poses parsed and per-frame skips set) ----
+CaptureData open_stray(const fs::path& folder, const Limits& limits);
+CaptureData open_record3d(const fs::path& folder, const Limits& limits);
+CaptureData open_7scenes(const fs::path& folder, const Limits& limits);
+
+// ---- poses ----
+struct PoseResult {
+  std::optional<SkipReason> bad;  ///< non_finite_pose or non_rigid_rotation
+  Rigid3d T;
+};
+/// Pose from a (not necessarily unit) quaternion (x, y, z, w) and a translation.
+PoseResult pose_from_quaternion(double qx, double qy, double qz, double qw, double tx, double ty, double tz);
+/// Pose from a row-major 4x4 matrix.
+PoseResult pose_from_matrix(const double m[16]);
+/// Rotation matrix for the GL->CV camera flip: T_cv = T_gl * diag(1, -1, -1, 1).
+Rigid3d gl_to_cv(const Rigid3d& T_world_camera_gl);
+/// Marks the leading tracking-not-started run (see SkipReason::tracking_not_started).
+void mark_tracking_not_started(std::vector<ListedFrame>& frames);
+
+// ---- files and text ----
+struct NumberedFile {
+  long long id;
+  std::string stem;  ///< the file name without `suffix`
+  fs::path path;
+};
+/// Files of `dir` named PREFIX<digits>SUFFIX, sorted by number. `already` frames were listed
+/// before; the total is checked against limits.max_frames (naming `root`).
+std::vector<NumberedFile> list_numbered(const fs::path& dir, std::string_view prefix, std::string_view suffix,
+                                        const Limits& limits, std::size_t already, const fs::path& root);
+/// Whole text file, bounded by limits.max_text_bytes (Error(limit_exceeded) naming the limit).
+std::string read_text(const fs::path& path, const Limits& limits);
+/// Lines of a text, '\r' stripped; line numbers are index + 1.
+std::vector<std::string_view> split_lines(std::string_view text);
+std::string_view trim(std::string_view s);
+/// Parses a whole token as a double (accepts nan/inf, a leading '+'). False when unparsable.
+bool parse_double(std::string_view token, double& out);
+/// Splits on `sep` (',' for CSV); when sep == ' ' splits on any run of blanks/tabs.
+std::vector<std::string_view> split_fields(std::string_view line, char sep);
+
+/// Message prefix "PATH:LINE: ".
+std::string at_line(const fs::path& path, std::size_t line);
+
+/// Folder-level message helpers.
+[[noreturn]] void throw_no_depth(const fs::path& folder);
+bool has_colour_files(const fs::path& folder);
+
+}  // namespace scanforge::capture_detail

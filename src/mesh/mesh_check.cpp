@@ -1,0 +1,367 @@
+// The printability checker: the project's own judge of "would a slicer accept this mesh".
+//
+// Everything is derived from one sorted list of half-edges. Each triangle corner contributes
+// the directed edge corner -> next corner, keyed by (min vertex, max vertex) in 64 bits; after a
+// sort the uses of every undirected edge are adjacent, which gives in one pass the boundary
+// edges (one use), non-manifold edges (more than two), misoriented edges (two uses in the same
+// direction) and the adjacency used by two union-finds: one over triangles (connected
+// components) and one over triangle corners (the fans around each vertex). Two corners at the
+// same vertex are joined when their triangles share an edge incident to that vertex, so a
+// vertex whose corners end up in more than one set has a neighbourhood made of several fans
+// (two cones touching at a tip). Fans are joined across every shared edge, non-manifold ones
+// included, so that a non-manifold edge is reported once, as an edge, and not again through
+// its two end vertices.
+//
+// Sorting instead of hashing keeps this O(n log n) with small constants for millions of
+// triangles, and the result is independent of the thread count: the sort keys are unique and
+// every sum runs in triangle order.
+//
+// Triangles with a repeated vertex index are reported as degenerate and left out of the
+// topology (edges, fans, components, Euler characteristic): their "edges" would be loops.
+// Zero-area triangles with three distinct indices stay in the topology. Coincident vertices are
+// counted among referenced vertices only (a stray unused vertex cannot reach a slicer), as the
+// number of extra copies: two vertices at one position count as one coincident vertex.
+#include <algorithm>
+#include <bit>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <numeric>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+#include <oneapi/tbb/parallel_sort.h>
+
+#include "scanforge/error.hpp"
+#include "scanforge/mesh.hpp"
+
+namespace scanforge {
+namespace {
+
+/// Union-find where the smaller index always becomes the root: the root of a set is its
+/// smallest member, which makes component numbering deterministic.
+class UnionFind {
+ public:
+  explicit UnionFind(std::size_t n) : parent_(n) { std::iota(parent_.begin(), parent_.end(), 0u); }
+  std::uint32_t find(std::uint32_t x) {
+    while (parent_[x] != x) {
+      parent_[x] = parent_[parent_[x]];
+      x = parent_[x];
+    }
+    return x;
+  }
+  void unite(std::uint32_t a, std::uint32_t b) {
+    a = find(a);
+    b = find(b);
+    if (a == b) return;
+    if (a < b)
+      parent_[b] = a;
+    else
+      parent_[a] = b;
+  }
+
+ private:
+  std::vector<std::uint32_t> parent_;
+};
+
+struct HalfEdge {
+  std::uint64_t key;  ///< (min vertex << 32) | max vertex
+  std::uint32_t he;   ///< 3 * triangle + corner; the edge runs from that corner to the next
+};
+
+inline std::uint32_t float_key(float v) {
+  if (v == 0.0f) v = 0.0f;  // -0 and +0 are the same position
+  return std::bit_cast<std::uint32_t>(v);
+}
+
+std::string plural(std::size_t n, const char* one, const char* many) {
+  return std::to_string(n) + " " + (n == 1 ? one : many);
+}
+
+}  // namespace
+
+MeshCheckReport check_mesh(const Mesh& mesh) {
+  MeshCheckReport r;
+  const std::size_t V = mesh.positions.size();
+  const std::size_t F = mesh.triangles.size();
+  r.vertices = V;
+  r.triangles = F;
+  if (F > std::size_t(std::numeric_limits<std::uint32_t>::max() / 3))
+    throw Error(ErrorKind::limit_exceeded,
+                "mesh: " + std::to_string(F) + " triangles are more than the checker supports (" +
+                    std::to_string(std::numeric_limits<std::uint32_t>::max() / 3) + ")");
+  for (std::size_t t = 0; t < F; ++t)
+    for (std::uint32_t v : mesh.triangles[t])
+      if (v >= V)
+        throw Error(ErrorKind::invalid_input, "mesh: triangle " + std::to_string(t) + " uses vertex " +
+                                                  std::to_string(v) + " but the mesh has only " +
+                                                  std::to_string(V) + " vertices");
+
+  auto pos = [&](std::uint32_t v) { return to_d(mesh.positions[v]); };
+
+  // --- Degenerate triangles, area and signed volume (double, triangle order) ---------------
+  std::vector<std::uint8_t> topo(F, 0);  // triangle has three distinct indices
+  std::vector<std::uint8_t> referenced(V, 0);
+  std::vector<double> tri_area(F, 0.0), tri_volume(F, 0.0);
+  for (std::size_t t = 0; t < F; ++t) {
+    const auto& tri = mesh.triangles[t];
+    for (std::uint32_t v : tri) referenced[v] = 1;
+    if (tri[0] == tri[1] || tri[1] == tri[2] || tri[0] == tri[2]) {
+      ++r.degenerate_triangles;
+      continue;
+    }
+    topo[t] = 1;
+    Vec3d a = pos(tri[0]), b = pos(tri[1]), c = pos(tri[2]);
+    double twice_area = norm(cross(b - a, c - a));
+    if (!(twice_area > 0.0)) ++r.degenerate_triangles;  // zero, or NaN from bad coordinates
+    tri_area[t] = 0.5 * twice_area;
+    tri_volume[t] = dot(a, cross(b, c)) / 6.0;
+  }
+  for (std::size_t v = 0; v < V; ++v)
+    if (!referenced[v]) ++r.unreferenced_vertices;
+
+  // --- Coincident vertices: referenced vertices sharing bitwise-equal coordinates ----------
+  {
+    struct PosKey {
+      std::array<std::uint32_t, 3> bits;
+      std::uint32_t v;
+    };
+    std::vector<PosKey> keys;
+    keys.reserve(V);
+    for (std::size_t v = 0; v < V; ++v)
+      if (referenced[v]) {
+        const Vec3f& p = mesh.positions[v];
+        keys.push_back({{float_key(p.x), float_key(p.y), float_key(p.z)}, std::uint32_t(v)});
+      }
+    tbb::parallel_sort(keys.begin(), keys.end(), [](const PosKey& a, const PosKey& b) {
+      return a.bits != b.bits ? a.bits < b.bits : a.v < b.v;
+    });
+    for (std::size_t i = 1; i < keys.size(); ++i)
+      if (keys[i].bits == keys[i - 1].bits) ++r.coincident_vertices;  // each extra copy
+  }
+
+  // --- Half-edges, sorted so that the uses of each edge are adjacent -----------------------
+  std::vector<HalfEdge> edges;
+  {
+    std::size_t n = 0;
+    for (std::size_t t = 0; t < F; ++t) n += topo[t] ? 3 : 0;
+    edges.reserve(n);
+  }
+  for (std::size_t t = 0; t < F; ++t) {
+    if (!topo[t]) continue;
+    const auto& tri = mesh.triangles[t];
+    for (int c = 0; c < 3; ++c) {
+      std::uint64_t a = tri[c], b = tri[(c + 1) % 3];
+      std::uint64_t key = a < b ? (a << 32) | b : (b << 32) | a;
+      edges.push_back({key, std::uint32_t(3 * t + c)});
+    }
+  }
+  tbb::parallel_sort(edges.begin(), edges.end(), [](const HalfEdge& x, const HalfEdge& y) {
+    return x.key != y.key ? x.key < y.key : x.he < y.he;
+  });
+
+  auto from_vertex = [&](std::uint32_t he) { return mesh.triangles[he / 3][he % 3]; };
+  auto next_corner = [](std::uint32_t he) { return 3 * (he / 3) + (he % 3 + 1) % 3; };
+
+  UnionFind tri_uf(F);
+  UnionFind corner_uf(3 * F);
+  std::size_t E = 0;
+  for (std::size_t i = 0; i < edges.size();) {
+    std::size_t j = i + 1;
+    while (j < edges.size() && edges[j].key == edges[i].key) ++j;
+    const std::size_t uses = j - i;
+    ++E;
+    const std::uint32_t h0 = edges[i].he;
+    const std::uint32_t a0 = from_vertex(h0);
+    if (uses == 1) ++r.boundary_edges;
+    if (uses > 2) ++r.nonmanifold_edges;
+    if (uses == 2 && from_vertex(edges[i + 1].he) == a0) ++r.misoriented_edges;
+    for (std::size_t k = i + 1; k < j; ++k) {
+      const std::uint32_t h = edges[k].he;
+      tri_uf.unite(h0 / 3, h / 3);
+      if (from_vertex(h) == a0) {  // same direction: corners pair up start-start, end-end
+        corner_uf.unite(h, h0);
+        corner_uf.unite(next_corner(h), next_corner(h0));
+      } else {
+        corner_uf.unite(h, next_corner(h0));
+        corner_uf.unite(next_corner(h), h0);
+      }
+    }
+    i = j;
+  }
+
+  // --- Components, numbered by their first triangle -----------------------------------------
+  constexpr std::uint32_t kNone = std::numeric_limits<std::uint32_t>::max();
+  std::vector<std::uint32_t> comp_of_tri(F, kNone);
+  std::vector<MeshComponentReport> comps;
+  struct Flags {
+    std::size_t edges = 0, bad_edges = 0, bad_vertices = 0;
+  };
+  std::vector<Flags> flags;
+  {
+    std::vector<std::uint32_t> comp_of_root(F, kNone);
+    for (std::size_t t = 0; t < F; ++t) {
+      if (!topo[t]) continue;
+      std::uint32_t root = tri_uf.find(std::uint32_t(t));
+      if (comp_of_root[root] == kNone) {
+        comp_of_root[root] = std::uint32_t(comps.size());
+        comps.emplace_back();
+        flags.emplace_back();
+      }
+      std::uint32_t c = comp_of_root[root];
+      comp_of_tri[t] = c;
+      comps[c].triangles += 1;
+      comps[c].area += tri_area[t];
+      comps[c].volume += tri_volume[t];
+    }
+  }
+  for (std::size_t i = 0; i < edges.size();) {
+    std::size_t j = i + 1;
+    while (j < edges.size() && edges[j].key == edges[i].key) ++j;
+    const std::uint32_t c = comp_of_tri[edges[i].he / 3];
+    flags[c].edges += 1;
+    if (j - i == 1) comps[c].boundary_edges += 1;
+    if (j - i > 2 || (j - i == 2 && from_vertex(edges[i + 1].he) == from_vertex(edges[i].he)))
+      flags[c].bad_edges += 1;
+    i = j;
+  }
+  edges.clear();
+  edges.shrink_to_fit();
+
+  // --- Vertices per component and fans per vertex ------------------------------------------
+  // Nearly every vertex lies in one component and one fan, so only the exceptions are sorted.
+  std::size_t topo_vertices = 0;
+  {
+    std::vector<std::uint32_t> first_comp(V, kNone);
+    std::vector<std::uint64_t> extra;  // (component << 32 | vertex) beyond a vertex's first component
+    std::vector<std::uint32_t> fans_per_vertex(V, 0);
+    for (std::size_t t = 0; t < F; ++t) {
+      if (!topo[t]) continue;
+      const std::uint32_t c = comp_of_tri[t];
+      for (int k = 0; k < 3; ++k) {
+        const std::uint32_t v = mesh.triangles[t][k];
+        if (first_comp[v] == kNone) {
+          first_comp[v] = c;
+          comps[c].vertices += 1;
+          ++topo_vertices;
+        } else if (first_comp[v] != c) {
+          extra.push_back((std::uint64_t(c) << 32) | v);
+        }
+        const std::uint32_t corner = std::uint32_t(3 * t + k);
+        if (corner_uf.find(corner) == corner) fans_per_vertex[v] += 1;
+      }
+    }
+    std::sort(extra.begin(), extra.end());
+    for (std::size_t i = 0; i < extra.size(); ++i)
+      if (i == 0 || extra[i] != extra[i - 1]) comps[extra[i] >> 32].vertices += 1;
+    // A vertex with several fans is non-manifold; it spoils the genus of a component only when
+    // two of its fans lie in that same component (two closed parts touching at a vertex are two
+    // clean components sharing a point).
+    std::vector<std::uint64_t> fan_keys;
+    for (std::size_t t = 0; t < F; ++t) {
+      if (!topo[t]) continue;
+      for (int k = 0; k < 3; ++k) {
+        const std::uint32_t v = mesh.triangles[t][k];
+        const std::uint32_t corner = std::uint32_t(3 * t + k);
+        if (fans_per_vertex[v] > 1 && corner_uf.find(corner) == corner)
+          fan_keys.push_back((std::uint64_t(comp_of_tri[t]) << 32) | v);
+      }
+    }
+    std::sort(fan_keys.begin(), fan_keys.end());
+    for (std::size_t i = 1; i < fan_keys.size(); ++i)
+      if (fan_keys[i] == fan_keys[i - 1]) flags[fan_keys[i] >> 32].bad_vertices += 1;
+    for (std::uint32_t n : fans_per_vertex)
+      if (n > 1) ++r.nonmanifold_vertices;
+  }
+
+  // --- Per-component topology and the global summary ---------------------------------------
+  std::size_t topo_triangles = 0;
+  std::size_t inward_components = 0, closed_components = 0;
+  for (std::size_t c = 0; c < comps.size(); ++c) {
+    MeshComponentReport& cr = comps[c];
+    cr.euler = (long long)cr.vertices - (long long)flags[c].edges + (long long)cr.triangles;
+    const bool closed = cr.boundary_edges == 0;
+    const bool manifold = flags[c].bad_edges == 0 && flags[c].bad_vertices == 0;
+    cr.genus = closed && manifold && cr.euler % 2 == 0 ? (2 - cr.euler) / 2 : -1;
+    topo_triangles += cr.triangles;
+    if (closed) {
+      ++closed_components;
+      if (!(cr.volume > 0)) ++inward_components;
+    }
+  }
+  for (std::size_t t = 0; t < F; ++t) {
+    r.area += tri_area[t];
+    r.volume += tri_volume[t];
+  }
+  r.components = comps.size();
+  r.euler = (long long)topo_vertices - (long long)E + (long long)topo_triangles;
+  r.oriented_outward = closed_components > 0 && inward_components == 0;
+
+  std::vector<std::size_t> order(comps.size());
+  std::iota(order.begin(), order.end(), std::size_t(0));
+  std::stable_sort(order.begin(), order.end(),
+                   [&](std::size_t a, std::size_t b) { return comps[a].triangles > comps[b].triangles; });
+  r.component_reports.reserve(comps.size());
+  for (std::size_t c : order) r.component_reports.push_back(comps[c]);
+
+  auto& p = r.problems;
+  if (F == 0) p.push_back("mesh is empty (no triangles)");
+  if (r.boundary_edges)
+    p.push_back(plural(r.boundary_edges, "boundary edge", "boundary edges") + " (mesh is not closed)");
+  if (r.nonmanifold_edges)
+    p.push_back(plural(r.nonmanifold_edges, "non-manifold edge", "non-manifold edges") +
+                " (shared by more than two triangles)");
+  if (r.nonmanifold_vertices)
+    p.push_back(plural(r.nonmanifold_vertices, "non-manifold vertex", "non-manifold vertices") +
+                " (surfaces touching at a single vertex)");
+  if (r.misoriented_edges)
+    p.push_back(plural(r.misoriented_edges, "misoriented edge", "misoriented edges") +
+                " (neighbouring triangles wound in opposite senses)");
+  if (r.degenerate_triangles)
+    p.push_back(plural(r.degenerate_triangles, "degenerate triangle", "degenerate triangles") +
+                " (zero area or repeated vertex)");
+  if (r.coincident_vertices)
+    p.push_back(plural(r.coincident_vertices, "coincident vertex", "coincident vertices") +
+                " (distinct vertices at the same position; weld them)");
+  if (inward_components)
+    p.push_back(plural(inward_components, "closed component encloses", "closed components enclose") +
+                " a non-positive volume (triangles wound inward)");
+  r.printable = F > 0 && p.empty() && r.oriented_outward;
+  if (F > 0 && p.empty() && !r.printable) p.push_back("no closed component encloses a volume");
+  return r;
+}
+
+std::string to_json(const MeshCheckReport& r) {
+  nlohmann::json j;
+  j["vertices"] = r.vertices;
+  j["triangles"] = r.triangles;
+  j["components"] = r.components;
+  j["boundary_edges"] = r.boundary_edges;
+  j["nonmanifold_edges"] = r.nonmanifold_edges;
+  j["nonmanifold_vertices"] = r.nonmanifold_vertices;
+  j["degenerate_triangles"] = r.degenerate_triangles;
+  j["coincident_vertices"] = r.coincident_vertices;
+  j["misoriented_edges"] = r.misoriented_edges;
+  j["unreferenced_vertices"] = r.unreferenced_vertices;
+  j["euler"] = r.euler;
+  j["volume"] = r.volume;
+  j["area"] = r.area;
+  j["oriented_outward"] = r.oriented_outward;
+  j["printable"] = r.printable;
+  nlohmann::json comps = nlohmann::json::array();
+  for (const auto& c : r.component_reports) {
+    comps.push_back({{"vertices", c.vertices},
+                     {"triangles", c.triangles},
+                     {"boundary_edges", c.boundary_edges},
+                     {"euler", c.euler},
+                     {"genus", c.genus},
+                     {"volume", c.volume},
+                     {"area", c.area}});
+  }
+  j["component_reports"] = std::move(comps);
+  j["problems"] = r.problems;
+  return j.dump(2);
+}
+
+}  // namespace scanforge

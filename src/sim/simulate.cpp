@@ -1,0 +1,244 @@
+// simulate_capture: known-answer test input for the whole reconstruction chain. It writes a
+// capture in exactly the layout and conventions of a real Stray Scanner capture (uint16 mm
+// depth, 0/1/2 confidence, c2w poses in CV axes in a +Y-up ARKit world, K at the RGB size)
+// together with the geometry it was rendered from, so a reconstruction can be scored against
+// ground truth and every convention (pose direction, axes, intrinsics scaling, depth = z) is
+// checked end to end by anything that reconstructs it.
+//
+// The folder appears complete or not at all: everything is written into a hidden temporary
+// sibling folder, which is renamed onto the output path at the end (rename(2) also replaces an
+// empty folder), and removed on any failure.
+#include <fmt/format.h>
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <string>
+#include <system_error>
+#include <vector>
+
+#include "image/image_io.hpp"
+#include "io/file_io.hpp"
+#include "scanforge/error.hpp"
+#include "scanforge/simulate.hpp"
+#include "sim/noise_model.hpp"
+#include "sim/scene.hpp"
+#include "sim/trajectory.hpp"
+
+namespace scanforge {
+namespace fs = std::filesystem;
+using sim::PinholeK;
+
+namespace {
+
+constexpr double kTableHeightM = 0.75;
+constexpr double kRateHz = 10;
+
+[[noreturn]] void bad_option(const std::string& what) {
+  throw Error(ErrorKind::invalid_input, "simulate: " + what);
+}
+
+void validate(const SimulateOptions& o) {
+  if (o.frames < 1) bad_option("frames is " + std::to_string(o.frames) + "; give at least 1");
+  if (o.frames > 100000)
+    bad_option("frames is " + std::to_string(o.frames) + "; at most 100000 (2.8 hours at 10 Hz)");
+  if (!std::isfinite(o.size_m) || o.size_m < 0.001 || o.size_m > 2.0)
+    bad_option(fmt::format("size {} m is outside 0.001-2 m; give the object's largest dimension in metres",
+                           o.size_m));
+  for (auto [name, v] : {std::pair{"width", o.width}, std::pair{"height", o.height}})
+    if (v < 8 || v > 4096)
+      bad_option(fmt::format("depth {} {} px is outside 8-4096 px (the iPhone's is 256x192)", name, v));
+  if (!std::isfinite(o.orbit_radius_m) || o.orbit_radius_m < 0 || o.orbit_radius_m > 4.0)
+    bad_option(fmt::format("orbit radius {} m is outside 0-4 m (0 = chosen from the size)", o.orbit_radius_m));
+  if (!std::isfinite(o.noise_scale) || o.noise_scale < 0 || o.noise_scale > 100)
+    bad_option(fmt::format("noise scale {} is outside 0-100 (1 = the default sensor model)", o.noise_scale));
+}
+
+// The output path without a trailing separator ("out/" -> "out").
+fs::path normalized_target(const fs::path& out_dir) {
+  if (out_dir.empty()) bad_option("no output folder given");
+  fs::path p = out_dir.lexically_normal();
+  if (p.filename().empty()) p = p.parent_path();
+  if (p.empty() || p.filename() == "." || p.filename() == "..")
+    bad_option(out_dir.string() + ": give a new folder name for the capture");
+  return p;
+}
+
+void check_target(const fs::path& target) {
+  std::error_code ec;
+  const auto st = fs::symlink_status(target, ec);
+  if (!fs::exists(st)) return;
+  if (!fs::is_directory(st))
+    throw Error(ErrorKind::invalid_input,
+                target.string() + ": exists and is not a folder; give a new folder for the capture");
+  if (!fs::is_empty(target, ec) || ec)
+    throw Error(ErrorKind::invalid_input,
+                target.string() + ": folder is not empty; give a new or empty folder for the capture");
+}
+
+std::string odometry_csv(const std::vector<sim::CameraPose>& poses) {
+  std::string s = "timestamp, frame, x, y, z, qx, qy, qz, qw\n";
+  for (std::size_t i = 0; i < poses.size(); ++i) {
+    const auto& T = poses[i].T_world_camera;
+    const auto q = sim::quaternion_xyzw(T.R);
+    s += fmt::format("{:.9f}, {:06d}, {:.9f}, {:.9f}, {:.9f}, {:.9f}, {:.9f}, {:.9f}, {:.9f}\n",
+                     poses[i].timestamp_s, i, T.t.x, T.t.y, T.t.z, q[0], q[1], q[2], q[3]);
+  }
+  return s;
+}
+
+std::string camera_matrix_csv(const PinholeK& K) {
+  return fmt::format("{:.6f}, 0.0, {:.6f}\n0.0, {:.6f}, {:.6f}\n0.0, 0.0, 1.0\n", K.fx, K.cx, K.fy, K.cy);
+}
+
+fs::path make_temp_sibling(const fs::path& target) {
+  static std::atomic<unsigned> counter{0};
+  fs::path parent = target.parent_path();
+  if (parent.empty()) parent = ".";
+  const auto now = std::uint64_t(std::chrono::steady_clock::now().time_since_epoch().count());
+  for (int attempt = 0; attempt < 100; ++attempt) {
+    fs::path tmp = parent / fmt::format(".{}.tmp-{}-{}-{}", target.filename().string(), ::getpid(),
+                                        now % 1000000, counter++);
+    std::error_code ec;
+    if (fs::create_directory(tmp, ec)) return tmp;
+    if (ec && ec != std::errc::file_exists)
+      throw Error(ErrorKind::io, target.string() + ": cannot create a temporary folder beside it: " +
+                                     ec.message());
+  }
+  throw Error(ErrorKind::io, target.string() + ": cannot create a temporary folder beside it");
+}
+
+// Creates the missing ancestors of `target`; returns them deepest first (for cleanup).
+std::vector<fs::path> create_parents(const fs::path& target) {
+  std::vector<fs::path> missing;
+  std::error_code ec;
+  for (fs::path p = target.parent_path(); !p.empty() && !fs::exists(p, ec); p = p.parent_path()) {
+    missing.push_back(p);
+    if (p == p.parent_path()) break;
+  }
+  for (auto it = missing.rbegin(); it != missing.rend(); ++it) {
+    fs::create_directory(*it, ec);
+    if (ec)
+      throw Error(ErrorKind::io, target.string() + ": cannot create folder " + it->string() + ": " +
+                                     ec.message());
+  }
+  return missing;
+}
+
+void fsync_folder(const fs::path& dir) {
+  int fd = ::open(dir.empty() ? "." : dir.c_str(), O_RDONLY | O_DIRECTORY);
+  if (fd >= 0) {
+    ::fsync(fd);
+    ::close(fd);
+  }
+}
+
+}  // namespace
+
+/// Known answers beside the capture (not part of the Stray layout, ignored by readers):
+/// the placed object's box, the table height, and a volume box for `reconstruct --box` that
+/// encloses the object with a margin and whose bottom face sits 1 mm above the table top, so
+/// the reconstruction gets a flat base and none of the table.
+static std::string truth_json(const sim::Scene& scene, const SimulateOptions& o) {
+  const Box3d b = scene.object_box_world;
+  const double m = 0.02, base = b.min.y + 0.001;
+  return fmt::format(
+      "{{\n  \"object_box_world\": [{:.6f}, {:.6f}, {:.6f}, {:.6f}, {:.6f}, {:.6f}],\n"
+      "  \"table\": {},\n  \"table_height_m\": {:.6f},\n"
+      "  \"suggested_box\": \"{:.4f},{:.4f},{:.4f},{:.4f},{:.4f},{:.4f}\",\n"
+      "  \"size_m\": {:.6f},\n  \"frames\": {},\n  \"seed\": {},\n  \"noise_scale\": {}\n}}\n",
+      b.min.x, b.min.y, b.min.z, b.max.x, b.max.y, b.max.z, o.table ? "true" : "false", b.min.y,
+      b.min.x - m, o.table ? base : b.min.y - m, b.min.z - m, b.max.x + m, b.max.y + m, b.max.z + m, o.size_m,
+      o.frames, o.seed, o.noise_scale);
+}
+
+SimulateReport simulate_capture(const Mesh& mesh, const fs::path& out_dir, const SimulateOptions& options) {
+  validate(options);
+  const fs::path target = normalized_target(out_dir);
+  check_target(target);
+
+  sim::SceneParams sp;
+  sp.size_m = options.size_m;
+  sp.table_height_m = kTableHeightM;
+  sp.table = options.table;
+  sim::Scene scene = sim::place_on_table(mesh, sp);
+  const Box3d& box = scene.object_box_world;
+
+  // The orbit: 30-60 cm for 10-50 cm objects, always outside the object's footprint.
+  const Vec3d ext = box.size();
+  const double half_diag_xz = 0.5 * std::hypot(ext.x, ext.z);
+  double radius = options.orbit_radius_m;
+  if (radius == 0) {
+    radius = std::clamp(0.3 + options.size_m, 0.3, 0.6);
+    radius = std::max(radius, half_diag_xz + 0.25);
+  } else if (radius < half_diag_xz + 0.05) {
+    bad_option(fmt::format("orbit radius {} m would put the camera inside or against the object (its "
+                           "footprint reaches {:.3f} m from the centre); give at least {:.3f} m or 0",
+                           radius, half_diag_xz, half_diag_xz + 0.05));
+  }
+  sim::OrbitParams orbit;
+  orbit.target_world = (box.min + box.max) * 0.5;
+  orbit.radius_m = radius;
+  orbit.frames = options.frames;
+  orbit.rate_hz = kRateHz;
+  orbit.seed = options.seed;
+  const std::vector<sim::CameraPose> poses = sim::orbit_trajectory(orbit);
+
+  const PinholeK K_rgb = sim::iphone_rgb_intrinsics();
+  const PinholeK K = K_rgb.scaled(double(options.width) / sim::kRgbWidth, double(options.height) / sim::kRgbHeight);
+  const sim::NoiseModelParams noise;
+
+  const std::vector<fs::path> created_parents = create_parents(target);
+  const fs::path tmp = make_temp_sibling(target);
+  try {
+    fs::create_directory(tmp / "depth");
+    fs::create_directory(tmp / "confidence");
+    tbb::parallel_for(tbb::blocked_range<int>(0, options.frames, 1), [&](const tbb::blocked_range<int>& r) {
+      for (int f = r.begin(); f < r.end(); ++f) {
+        const sim::ExactDepth exact =
+            sim::render_exact(scene, K, options.width, options.height, poses[std::size_t(f)].T_world_camera,
+                              noise.max_range_m);
+        image::ImageU16 depth;
+        image::ImageU8 conf;
+        sim::apply_noise_model(noise, exact, options.noise_scale, options.seed, std::uint64_t(f), depth, conf);
+        const std::string name = fmt::format("{:06d}.png", f);
+        io::write_file_atomic(tmp / "depth" / name, image::encode_png_u16(depth));
+        io::write_file_atomic(tmp / "confidence" / name, image::encode_png_u8(conf));
+      }
+    });
+    io::write_file_atomic(tmp / "odometry.csv", odometry_csv(poses));
+    io::write_file_atomic(tmp / "camera_matrix.csv", camera_matrix_csv(K_rgb));
+    write_mesh(tmp / "ground_truth.ply", scene.object_world, MeshFormat::ply);
+    io::write_file_atomic(tmp / "scanforge_sim.json", truth_json(scene, options));
+    fsync_folder(tmp / "depth");
+    fsync_folder(tmp / "confidence");
+    fsync_folder(tmp);
+
+    std::error_code ec;
+    fs::rename(tmp, target, ec);  // replaces an empty folder; fails if it was filled meanwhile
+    if (ec) {
+      check_target(target);  // explains a folder that was filled meanwhile
+      throw Error(ErrorKind::io, target.string() + ": cannot move the finished capture into place: " +
+                                     ec.message());
+    }
+    fsync_folder(target.parent_path());
+  } catch (...) {
+    std::error_code ec;
+    fs::remove_all(tmp, ec);
+    for (const auto& p : created_parents) fs::remove(p, ec);  // deepest first; only if still empty
+    throw;
+  }
+
+  SimulateReport report;
+  report.frames_written = options.frames;
+  report.object_box_world = box;
+  report.table_height_m = scene.table_height_m;
+  return report;
+}
+
+}  // namespace scanforge

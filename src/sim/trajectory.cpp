@@ -1,0 +1,132 @@
+// A simulated hand-held orbit. Real object captures are a person walking once around a table
+// with the phone aimed at the object: the path is a circle, but the height and distance drift
+// slowly and the hand adds a small tremor. Reconstruction code that only works for a perfect
+// circle (or for poses that exactly hit the target) is caught by this; the tremor is smooth
+// (a few low-frequency sinusoids, 0.2-1.5 Hz) because ARKit's poses are visual-inertially
+// filtered, not jittery. Poses are never the all-zero "tracking not ready" poses that real
+// Stray captures start with: those are a separate concern of the capture reader.
+#include "sim/trajectory.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+#include "sim/rng.hpp"
+
+namespace scanforge::sim {
+namespace {
+constexpr double kPi = 3.14159265358979323846;
+constexpr std::uint64_t kTrajectoryStream = 0x7472616Aull;  // "traj"
+
+// A smooth bounded signal: three sinusoids whose amplitudes sum to `bound`.
+struct Tremor {
+  double freq_hz[3], phase[3];
+  double eval(double t, double bound) const {
+    double s = 0;
+    for (int k = 0; k < 3; ++k) s += std::sin(2 * kPi * freq_hz[k] * t + phase[k]);
+    return bound * s / 3.0;
+  }
+};
+}  // namespace
+
+Mat3d rotation_from_vector(Vec3d r) {
+  const double angle = norm(r);
+  Mat3d R;
+  if (!(angle > 0)) return R;
+  const Vec3d a = r * (1.0 / angle);
+  const double c = std::cos(angle), s = std::sin(angle), C = 1 - c;
+  R.m[0][0] = c + a.x * a.x * C;
+  R.m[0][1] = a.x * a.y * C - a.z * s;
+  R.m[0][2] = a.x * a.z * C + a.y * s;
+  R.m[1][0] = a.y * a.x * C + a.z * s;
+  R.m[1][1] = c + a.y * a.y * C;
+  R.m[1][2] = a.y * a.z * C - a.x * s;
+  R.m[2][0] = a.z * a.x * C - a.y * s;
+  R.m[2][1] = a.z * a.y * C + a.x * s;
+  R.m[2][2] = c + a.z * a.z * C;
+  return R;
+}
+
+Rigid3d look_at_cv(Vec3d eye, Vec3d target, Vec3d up) {
+  const Vec3d z = normalized(target - eye);      // forward
+  Vec3d x = cross(z, up);                        // right
+  if (!(norm(x) > 1e-12)) x = cross(z, Vec3d{0, 0, 1});  // looking straight along `up`
+  x = normalized(x);
+  const Vec3d y = cross(z, x);                   // down
+  Rigid3d T;
+  for (int r = 0; r < 3; ++r) {
+    T.R.m[r][0] = x[r];
+    T.R.m[r][1] = y[r];
+    T.R.m[r][2] = z[r];
+  }
+  T.t = eye;
+  return T;
+}
+
+std::array<double, 4> quaternion_xyzw(const Mat3d& R) {
+  const auto& m = R.m;
+  double x, y, z, w;
+  const double tr = m[0][0] + m[1][1] + m[2][2];
+  if (tr > 0) {
+    const double s = std::sqrt(tr + 1.0) * 2;
+    w = 0.25 * s;
+    x = (m[2][1] - m[1][2]) / s;
+    y = (m[0][2] - m[2][0]) / s;
+    z = (m[1][0] - m[0][1]) / s;
+  } else if (m[0][0] > m[1][1] && m[0][0] > m[2][2]) {
+    const double s = std::sqrt(1.0 + m[0][0] - m[1][1] - m[2][2]) * 2;
+    w = (m[2][1] - m[1][2]) / s;
+    x = 0.25 * s;
+    y = (m[0][1] + m[1][0]) / s;
+    z = (m[0][2] + m[2][0]) / s;
+  } else if (m[1][1] > m[2][2]) {
+    const double s = std::sqrt(1.0 + m[1][1] - m[0][0] - m[2][2]) * 2;
+    w = (m[0][2] - m[2][0]) / s;
+    x = (m[0][1] + m[1][0]) / s;
+    y = 0.25 * s;
+    z = (m[1][2] + m[2][1]) / s;
+  } else {
+    const double s = std::sqrt(1.0 + m[2][2] - m[0][0] - m[1][1]) * 2;
+    w = (m[1][0] - m[0][1]) / s;
+    x = (m[0][2] + m[2][0]) / s;
+    y = (m[1][2] + m[2][1]) / s;
+    z = 0.25 * s;
+  }
+  const double n = std::sqrt(x * x + y * y + z * z + w * w);
+  const double sign = w < 0 ? -1.0 : 1.0;
+  return {sign * x / n, sign * y / n, sign * z / n, sign * w / n};
+}
+
+std::vector<CameraPose> orbit_trajectory(const OrbitParams& p) {
+  SplitMix64 rng = SplitMix64::keyed(p.seed, kTrajectoryStream);
+  Tremor tremor[6];  // position x, y, z; rotation x, y, z (camera frame)
+  for (auto& tr : tremor)
+    for (int k = 0; k < 3; ++k) {
+      tr.freq_hz[k] = rng.uniform(0.2, 1.5);
+      tr.phase[k] = rng.uniform(0, 2 * kPi);
+    }
+  const double pitch_phase = rng.uniform(0, 2 * kPi);
+  const double radius_phase = rng.uniform(0, 2 * kPi);
+  const double deg = kPi / 180;
+
+  std::vector<CameraPose> poses(std::size_t(std::max(0, p.frames)));
+  for (int i = 0; i < p.frames; ++i) {
+    const double t = double(i) / p.rate_hz;
+    const double theta = 2 * kPi * double(i) / double(p.frames);
+    const double pitch = (p.pitch_deg + p.pitch_swing_deg * std::sin(theta + pitch_phase)) * deg;
+    const double radius = p.radius_m * (1 + p.radius_swing * std::sin(2 * theta + radius_phase));
+    Vec3d eye = p.target_world + Vec3d{radius * std::sin(theta), radius * std::tan(pitch),
+                                       radius * std::cos(theta)};
+    eye = eye + Vec3d{tremor[0].eval(t, p.tremor_position_m), tremor[1].eval(t, p.tremor_position_m),
+                      tremor[2].eval(t, p.tremor_position_m)};
+    Rigid3d T = look_at_cv(eye, p.target_world);
+    // Rotation tremor, split over three axes so its total stays within the bound.
+    const double rb = p.tremor_rotation_deg * deg / std::sqrt(3.0);
+    const Mat3d wobble = rotation_from_vector(
+        {tremor[3].eval(t, rb), tremor[4].eval(t, rb), tremor[5].eval(t, rb)});
+    T.R = T.R * wobble;
+    poses[std::size_t(i)] = {p.start_time_s + t, T};
+  }
+  return poses;
+}
+
+}  // namespace scanforge::sim

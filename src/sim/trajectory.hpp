@@ -1,0 +1,47 @@
+#pragma once
+// Camera trajectories for simulated captures: an ARKit-like hand-held orbit.
+#include <array>
+#include <cstdint>
+#include <vector>
+
+#include "scanforge/geometry.hpp"
+
+namespace scanforge::sim {
+
+/// One camera pose of a capture.
+struct CameraPose {
+  double timestamp_s = 0;   ///< capture clock (seconds)
+  Rigid3d T_world_camera;   ///< c2w, CV camera axes (x right, y down, z forward), ARKit world (+Y up)
+};
+
+/// A hand-held orbit around a target: one full turn at a steady rate, the camera held a
+/// little above the target looking down at it, with a slow swing of height and distance and a
+/// small smooth tremor (a few millimetres, about a degree), all deterministic for the seed.
+struct OrbitParams {
+  Vec3d target_world;                ///< the point the camera aims at (metres, world)
+  double radius_m = 0.5;             ///< mean horizontal distance from the target's vertical axis
+  int frames = 150;                  ///< poses over one full orbit (the last is not the first again)
+  double rate_hz = 10;               ///< pose rate
+  double start_time_s = 100.0;       ///< timestamp of the first pose
+  double pitch_deg = 27;             ///< mean downward viewing angle
+  double pitch_swing_deg = 4;        ///< slow swing of the viewing angle over the orbit
+  double radius_swing = 0.03;        ///< slow relative swing of the distance over the orbit
+  double tremor_position_m = 0.003;  ///< hand tremor bound per axis (metres)
+  double tremor_rotation_deg = 1.0;  ///< hand tremor bound (degrees)
+  std::uint64_t seed = 1;
+};
+
+/// The orbit's poses (frames of them), starting on the target's +Z side.
+std::vector<CameraPose> orbit_trajectory(const OrbitParams& params);
+
+/// c2w pose with CV axes at `eye` aiming at `target`, with image "up" (-y) towards world `up`.
+Rigid3d look_at_cv(Vec3d eye, Vec3d target, Vec3d up = {0, 1, 0});
+
+/// Rotation about a unit-free axis-angle vector (radians), Rodrigues' formula.
+Mat3d rotation_from_vector(Vec3d axis_angle_rad);
+
+/// Unit quaternion (x, y, z, w = scalar last, w >= 0) of a rotation matrix; the inverse of
+/// quat_to_matrix in geometry.hpp.
+std::array<double, 4> quaternion_xyzw(const Mat3d& R);
+
+}  // namespace scanforge::sim

@@ -1,0 +1,354 @@
+// Saved TSDF volumes: a NumPy .npy array of shape (nz, ny, nx, 2) float32 (tsdf, weight), x
+// fastest, plus a JSON sidecar holding the geometry (origin_m, voxel_size_m).
+//
+// .npy is chosen because anyone can open it (numpy.load) and because its layout is exactly our
+// in-memory layout, so saving and loading stream the voxel array with no conversion. Loading
+// treats the file as hostile: the header dict is parsed with a small literal parser (never
+// eval'ed), dtype, order and shape are checked, the volume's size is checked against
+// limits.max_volume_bytes and against the file's length before any allocation, and every
+// voxel is validated after reading (finite tsdf, finite non-negative weight).
+#include <array>
+#include <bit>
+#include <cmath>
+#include <cstring>
+#include <fstream>
+#include <limits>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "io/file_io.hpp"
+#include "scanforge/error.hpp"
+#include "scanforge/volume.hpp"
+
+namespace scanforge {
+namespace {
+
+namespace fs = std::filesystem;
+
+constexpr char kMagic[] = "\x93NUMPY";
+constexpr const char* kSidecarFormat = "scanforge-tsdf-1";
+
+static_assert(std::endian::native == std::endian::little,
+              "volume_npy.cpp writes the voxel array as stored in memory ('<f4'): little-endian hosts only");
+
+[[noreturn]] void bad(const fs::path& p, const std::string& what) {
+  throw Error(ErrorKind::invalid_input, p.string() + ": " + what);
+}
+
+fs::path sidecar_path(const fs::path& npy) {
+  fs::path s = npy;
+  s.replace_extension(".json");
+  return s;
+}
+
+// --- The .npy header: a Python dict literal ---------------------------------------------------
+
+struct NpyHeader {
+  std::string descr;
+  bool fortran_order = false;
+  std::vector<long long> shape;
+};
+
+class DictParser {
+ public:
+  DictParser(std::string_view s, const fs::path& path) : s_(s), path_(path) {}
+
+  NpyHeader parse() {
+    NpyHeader h;
+    bool have_descr = false, have_order = false, have_shape = false;
+    expect('{');
+    while (true) {
+      skip_ws();
+      if (peek() == '}') {
+        ++i_;
+        break;
+      }
+      std::string key = string_literal();
+      expect(':');
+      skip_ws();
+      if (key == "descr") {
+        if (have_descr) fail("key 'descr' appears twice");
+        h.descr = string_literal();
+        have_descr = true;
+      } else if (key == "fortran_order") {
+        if (have_order) fail("key 'fortran_order' appears twice");
+        h.fortran_order = boolean();
+        have_order = true;
+      } else if (key == "shape") {
+        if (have_shape) fail("key 'shape' appears twice");
+        h.shape = int_tuple();
+        have_shape = true;
+      } else {
+        fail("unexpected key '" + key.substr(0, 40) + "'");
+      }
+      skip_ws();
+      if (peek() == ',') {
+        ++i_;
+        continue;
+      }
+      if (peek() == '}') {
+        ++i_;
+        break;
+      }
+      fail("expected ',' or '}'");
+    }
+    skip_ws();
+    if (i_ != s_.size()) fail("unexpected text after the dict");
+    if (!have_descr || !have_order || !have_shape)
+      fail("the dict needs the keys 'descr', 'fortran_order' and 'shape'");
+    return h;
+  }
+
+ private:
+  [[noreturn]] void fail(const std::string& what) const {
+    bad(path_, "bad .npy header dict: " + what + " (at character " + std::to_string(i_) + ")");
+  }
+  char peek() const { return i_ < s_.size() ? s_[i_] : '\0'; }
+  void skip_ws() {
+    while (i_ < s_.size() && (s_[i_] == ' ' || s_[i_] == '\t' || s_[i_] == '\n' || s_[i_] == '\r')) ++i_;
+  }
+  void expect(char c) {
+    skip_ws();
+    if (peek() != c) fail(std::string("expected '") + c + "'");
+    ++i_;
+  }
+  std::string string_literal() {
+    skip_ws();
+    char q = peek();
+    if (q != '\'' && q != '"') fail("expected a quoted string");
+    ++i_;
+    std::size_t end = s_.find(q, i_);
+    if (end == std::string_view::npos) fail("unterminated string");
+    std::string out(s_.substr(i_, end - i_));
+    i_ = end + 1;
+    return out;
+  }
+  bool boolean() {
+    if (s_.substr(i_, 4) == "True") {
+      i_ += 4;
+      return true;
+    }
+    if (s_.substr(i_, 5) == "False") {
+      i_ += 5;
+      return false;
+    }
+    fail("expected True or False");
+  }
+  long long integer() {
+    skip_ws();
+    std::size_t start = i_;
+    if (peek() == '-' || peek() == '+') ++i_;
+    while (i_ < s_.size() && s_[i_] >= '0' && s_[i_] <= '9') ++i_;
+    if (i_ == start || (i_ == start + 1 && (s_[start] == '-' || s_[start] == '+'))) fail("expected an integer");
+    std::string digits(s_.substr(start, i_ - start));
+    if (peek() == 'L') ++i_;  // Python 2 longs, as in headers written by old NumPy: (2L, 3L)
+    if (i_ - start > 18) fail("dimension " + digits.substr(0, 40) + " is too large");
+    return std::stoll(digits);
+  }
+  std::vector<long long> int_tuple() {
+    expect('(');
+    std::vector<long long> out;
+    while (true) {
+      skip_ws();
+      if (peek() == ')') {
+        ++i_;
+        break;
+      }
+      out.push_back(integer());
+      if (out.size() > 32) fail("shape has too many dimensions");
+      skip_ws();
+      if (peek() == ',') {
+        ++i_;
+        continue;
+      }
+      if (peek() == ')') {
+        ++i_;
+        break;
+      }
+      fail("expected ',' or ')' in the shape");
+    }
+    return out;
+  }
+
+  std::string_view s_;
+  std::size_t i_ = 0;
+  const fs::path& path_;
+};
+
+std::string shape_text(const std::vector<long long>& s) {
+  std::string t = "(";
+  for (std::size_t i = 0; i < s.size(); ++i) t += (i ? ", " : "") + std::to_string(s[i]);
+  return t + (s.size() == 1 ? ",)" : ")");
+}
+
+// --- The sidecar -------------------------------------------------------------------------------
+
+struct Sidecar {
+  Vec3d origin_m;
+  double voxel_size_m = 0;
+};
+
+Sidecar read_sidecar(const fs::path& npy, const Limits& limits) {
+  const fs::path p = sidecar_path(npy);
+  std::error_code ec;
+  if (!fs::exists(p, ec))
+    bad(p, "missing: a saved volume needs its sidecar JSON beside " + npy.filename().string() +
+               " (origin_m, voxel_size_m)");
+  std::string text = io::read_file(p, std::min<std::size_t>(limits.max_text_bytes, std::size_t(1) << 20));
+  nlohmann::json j;
+  try {
+    j = nlohmann::json::parse(text);
+  } catch (const nlohmann::json::exception& e) {
+    bad(p, std::string("not valid JSON: ") + e.what());
+  }
+  if (!j.is_object()) bad(p, "expected a JSON object with origin_m and voxel_size_m");
+  if (j.contains("format") && (!j["format"].is_string() || j["format"].get<std::string>() != kSidecarFormat))
+    bad(p, std::string("\"format\" must be \"") + kSidecarFormat + "\"");
+  if (!j.contains("origin_m")) bad(p, "missing key \"origin_m\" ([x, y, z] in metres)");
+  if (!j.contains("voxel_size_m")) bad(p, "missing key \"voxel_size_m\" (metres)");
+  const auto& o = j["origin_m"];
+  if (!o.is_array() || o.size() != 3) bad(p, "\"origin_m\" must be an array of three numbers");
+  Sidecar s;
+  for (int a = 0; a < 3; ++a) {
+    if (!o[a].is_number()) bad(p, "\"origin_m\" must be an array of three numbers");
+    s.origin_m[a] = o[a].get<double>();
+    if (!std::isfinite(s.origin_m[a])) bad(p, "\"origin_m\" must be finite");
+  }
+  const auto& v = j["voxel_size_m"];
+  if (!v.is_number()) bad(p, "\"voxel_size_m\" must be a number");
+  s.voxel_size_m = v.get<double>();
+  if (!std::isfinite(s.voxel_size_m) || !(s.voxel_size_m > 0))
+    bad(p, "\"voxel_size_m\" must be a positive finite number of metres");
+  return s;
+}
+
+}  // namespace
+
+void save_volume(const fs::path& npy_path, const TsdfVolume& volume) {
+  const VolumeGeometry& g = volume.geometry();
+  if (g.nx <= 0 || g.ny <= 0 || g.nz <= 0 || volume.size() != g.voxel_count())
+    throw Error(ErrorKind::invalid_input, npy_path.string() + ": cannot save an empty volume");
+  if (!std::isfinite(g.voxel_size_m) || !(g.voxel_size_m > 0) || !std::isfinite(g.origin_m.x) ||
+      !std::isfinite(g.origin_m.y) || !std::isfinite(g.origin_m.z))
+    throw Error(ErrorKind::invalid_input, npy_path.string() + ": cannot save a volume with a non-finite geometry");
+
+  std::string dict = "{'descr': '<f4', 'fortran_order': False, 'shape': (" + std::to_string(g.nz) + ", " +
+                     std::to_string(g.ny) + ", " + std::to_string(g.nx) + ", 2), }";
+  // Version 1.0: magic (6) + version (2) + uint16 length (2) + dict padded to a multiple of 64.
+  std::size_t total = 10 + dict.size() + 1;
+  dict.append((64 - total % 64) % 64, ' ');
+  dict += '\n';
+  std::string header(kMagic, 6);
+  header += char(1);
+  header += char(0);
+  header += char(dict.size() & 0xff);
+  header += char((dict.size() >> 8) & 0xff);
+  header += dict;
+
+  nlohmann::json side = {{"origin_m", {g.origin_m.x, g.origin_m.y, g.origin_m.z}},
+                         {"voxel_size_m", g.voxel_size_m},
+                         {"format", kSidecarFormat}};
+  {
+    io::AtomicFile f(npy_path);
+    f.write(header);
+    f.write(std::string_view(reinterpret_cast<const char*>(volume.data()), volume.size() * sizeof(Voxel)));
+    f.commit();
+  }
+  io::write_file_atomic(sidecar_path(npy_path), side.dump(2) + "\n");
+}
+
+TsdfVolume load_volume(const fs::path& npy_path, const Limits& limits) {
+  const fs::path& p = npy_path;
+  std::error_code ec;
+  if (!fs::exists(p, ec)) bad(p, "file not found");
+  if (fs::is_directory(p, ec)) bad(p, "is a folder, expected a .npy file");
+  const std::uintmax_t file_size = fs::file_size(p, ec);
+  if (ec) bad(p, "cannot determine the file size: " + ec.message());
+  std::ifstream in(p, std::ios::binary);
+  if (!in) bad(p, "cannot open for reading");
+
+  // Magic, version and header length.
+  char pre[12] = {};
+  if (file_size < 10 || !in.read(pre, 10)) bad(p, "too short for a .npy file");
+  if (std::memcmp(pre, kMagic, 6) != 0) bad(p, "not a .npy file (bad magic; expected \\x93NUMPY)");
+  const int major = (unsigned char)pre[6], minor = (unsigned char)pre[7];
+  std::uint64_t header_len = 0, prefix = 0;
+  if (major == 1) {
+    header_len = (unsigned char)pre[8] | (std::uint64_t((unsigned char)pre[9]) << 8);
+    prefix = 10;
+  } else if (major == 2 || major == 3) {
+    if (file_size < 12 || !in.read(pre + 10, 2)) bad(p, "too short for a .npy version 2/3 header");
+    header_len = std::uint64_t((unsigned char)pre[8]) | std::uint64_t((unsigned char)pre[9]) << 8 |
+                 std::uint64_t((unsigned char)pre[10]) << 16 | std::uint64_t((unsigned char)pre[11]) << 24;
+    prefix = 12;
+  } else {
+    bad(p, "unsupported .npy version " + std::to_string(major) + "." + std::to_string(minor));
+  }
+  if (minor != 0) bad(p, "unsupported .npy version " + std::to_string(major) + "." + std::to_string(minor));
+  if (header_len > (std::uint64_t(1) << 20)) bad(p, "bad .npy header: length " + std::to_string(header_len) + " is absurd");
+  if (prefix + header_len > file_size) bad(p, "truncated: the file ends inside the .npy header");
+  std::string dict(header_len, '\0');
+  if (!in.read(dict.data(), std::streamsize(header_len))) bad(p, "truncated: the file ends inside the .npy header");
+  if (dict.find('\0') != std::string::npos) bad(p, "bad .npy header: contains a NUL byte");
+
+  NpyHeader h = DictParser(dict, p).parse();
+  if (h.descr != "<f4")
+    bad(p, "dtype '" + h.descr.substr(0, 20) + "' is not supported: a saved volume is little-endian float32 ('<f4')");
+  if (h.fortran_order) bad(p, "fortran_order True is not supported: a saved volume is C order (x fastest)");
+  if (h.shape.size() != 4 || h.shape[3] != 2)
+    bad(p, "shape " + shape_text(h.shape) + " is not (nz, ny, nx, 2)");
+  for (int a = 0; a < 3; ++a)
+    if (h.shape[a] <= 0) bad(p, "shape " + shape_text(h.shape) + " has a non-positive dimension");
+  for (int a = 0; a < 3; ++a)
+    if (h.shape[a] > std::numeric_limits<int>::max())
+      bad(p, "shape " + shape_text(h.shape) + " has a dimension too large to index");
+  const std::uint64_t nz = h.shape[0], ny = h.shape[1], nx = h.shape[2];
+  // Size in bytes without overflow: each factor < 2^31, so check step by step.
+  constexpr std::uint64_t kMax = std::numeric_limits<std::uint64_t>::max();
+  std::uint64_t voxels = nx;
+  if (ny > kMax / voxels) bad(p, "shape " + shape_text(h.shape) + " overflows");
+  voxels *= ny;
+  if (nz > kMax / voxels) bad(p, "shape " + shape_text(h.shape) + " overflows");
+  voxels *= nz;
+  if (voxels > kMax / sizeof(Voxel) || voxels > std::numeric_limits<std::size_t>::max() / sizeof(Voxel))
+    bad(p, "shape " + shape_text(h.shape) + " overflows");
+  const std::uint64_t bytes = voxels * sizeof(Voxel);
+  const std::size_t budget = limits.max_volume_bytes ? limits.max_volume_bytes : default_limits().max_volume_bytes;
+  if (bytes > budget)
+    throw Error(ErrorKind::limit_exceeded,
+                p.string() + ": the volume " + shape_text(h.shape) + " needs " + std::to_string(bytes) +
+                    " bytes, over the memory budget of " + std::to_string(budget) + " bytes; raise --max-memory");
+  const std::uint64_t data_start = prefix + header_len;
+  if (file_size - data_start != bytes)
+    bad(p, std::string(file_size - data_start < bytes ? "truncated" : "trailing bytes") + ": shape " +
+               shape_text(h.shape) + " needs " + std::to_string(bytes) + " data bytes but the file holds " +
+               std::to_string(file_size - data_start));
+
+  const Sidecar side = read_sidecar(p, limits);
+
+  VolumeGeometry g;
+  g.nx = int(nx);
+  g.ny = int(ny);
+  g.nz = int(nz);
+  g.origin_m = side.origin_m;
+  g.voxel_size_m = side.voxel_size_m;
+  TsdfVolume vol(g);
+  if (!in.read(reinterpret_cast<char*>(vol.data()), std::streamsize(bytes))) bad(p, "read failed (truncated?)");
+
+  const Voxel* v = vol.data();
+  for (std::size_t i = 0; i < vol.size(); ++i) {
+    const bool tsdf_ok = std::isfinite(v[i].tsdf);
+    const bool weight_ok = std::isfinite(v[i].weight) && v[i].weight >= 0.0f;
+    if (!tsdf_ok || !weight_ok) {
+      const std::size_t x = i % nx, y = (i / nx) % ny, z = i / (nx * ny);
+      bad(p, std::string(!tsdf_ok ? "tsdf is not finite" : "weight is negative or not finite") + " at voxel (x " +
+                 std::to_string(x) + ", y " + std::to_string(y) + ", z " + std::to_string(z) + ")");
+    }
+  }
+  vol.mark_all_touched();
+  return vol;
+}
+
+}  // namespace scanforge

@@ -1,0 +1,115 @@
+// CPU as the oracle for the GPU: the same 100 frames integrated by both backends must give
+// volumes that agree to 1e-5 in tsdf and exactly in weight, and the same volume extracted by
+// both must give the same mesh (same counts, same triangles, positions within 1e-6 m).
+// Skipped, visibly, on machines without a CUDA build or GPU.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "common/test_util.hpp"
+#include "scanforge/capture.hpp"
+#include "scanforge/device.hpp"
+#include "scanforge/error.hpp"
+#include "scanforge/extract.hpp"
+#include "scanforge/integrate.hpp"
+#include "scanforge/mesh.hpp"
+#include "scanforge/simulate.hpp"
+
+using namespace scanforge;
+namespace fs = std::filesystem;
+
+namespace {
+#define SF_REQUIRE_GPU() \
+  if (!cuda_available()) GTEST_SKIP() << "no CUDA backend or GPU on this machine: GPU parity tests skipped"
+
+struct Scene {
+  sftest::TempDir dir{"sf-cuda"};
+  fs::path capture;
+  VolumeGeometry geom;
+};
+
+Scene& scene() {
+  static Scene s;
+  static bool made = false;
+  if (!made) {
+    s.capture = s.dir / "spot";
+    SimulateOptions o;
+    o.size_m = 0.2;
+    o.frames = 100;
+    o.seed = 11;
+    SimulateReport r = simulate_capture(read_mesh(sftest::source_dir() / "data/spot.obj"), s.capture, o);
+    Box3d b = r.object_box_world;
+    const double m = 0.02;
+    b.min = b.min - Vec3d{m, m, m};
+    b.max = b.max + Vec3d{m, m, m};
+    s.geom = geometry_for_box(b, 0.002, std::size_t(1) << 30);
+    made = true;
+  }
+  return s;
+}
+
+TsdfVolume integrate_all(Device d) {
+  Scene& s = scene();
+  IntegrationParams ip;
+  ip.truncation_m = 0.008;
+  auto integ = make_integrator(s.geom, ip, d);
+  auto src = open_capture(s.capture);
+  Frame f;
+  int n = 0;
+  while (src->next(f) && n < 100) {
+    integ->integrate_async(f);
+    ++n;
+  }
+  EXPECT_EQ(n, 100);
+  return integ->volume();
+}
+}  // namespace
+
+TEST(CudaParity, VolumesAgreeAfterTheSame100Frames) {
+  SF_REQUIRE_GPU();
+  TsdfVolume cpu = integrate_all(Device::cpu);
+  TsdfVolume gpu = integrate_all(Device::cuda);
+  ASSERT_EQ(cpu.size(), gpu.size());
+  std::size_t weight_mismatch = 0, tsdf_mismatch = 0, observed = 0;
+  double max_dt = 0;
+  for (std::size_t i = 0; i < cpu.size(); ++i) {
+    const Voxel a = cpu.data()[i], b = gpu.data()[i];
+    if (a.weight != b.weight) ++weight_mismatch;
+    double dt = std::fabs(double(a.tsdf) - double(b.tsdf));
+    max_dt = std::max(max_dt, dt);
+    if (dt > 1e-5) ++tsdf_mismatch;
+    observed += a.weight > 0;
+  }
+  EXPECT_GT(observed, 10000u);
+  EXPECT_EQ(weight_mismatch, 0u);
+  EXPECT_EQ(tsdf_mismatch, 0u) << "max |dtsdf| = " << max_dt;
+  EXPECT_EQ(cpu.touched_blocks(), gpu.touched_blocks());
+}
+
+TEST(CudaParity, SameMeshFromTheSameVolume) {
+  SF_REQUIRE_GPU();
+  TsdfVolume vol = integrate_all(Device::cpu);
+  ExtractParams p;
+  ExtractResult a = extract_surface(vol, p, Device::cpu);
+  ExtractResult b = extract_surface(vol, p, Device::cuda);
+  ASSERT_EQ(a.mesh.positions.size(), b.mesh.positions.size());
+  ASSERT_EQ(a.mesh.triangles.size(), b.mesh.triangles.size());
+  EXPECT_EQ(a.mesh.triangles, b.mesh.triangles);
+  double max_d = 0;
+  for (std::size_t i = 0; i < a.mesh.positions.size(); ++i)
+    for (int k = 0; k < 3; ++k)
+      max_d = std::max(max_d, std::fabs(double(a.mesh.positions[i][k]) - double(b.mesh.positions[i][k])));
+  EXPECT_LE(max_d, 1e-6);
+  EXPECT_TRUE(check_mesh(b.mesh).printable);
+  EXPECT_EQ(a.stats.components_kept, b.stats.components_kept);
+}
+
+TEST(CudaParity, DeviceSelection) {
+  if (cuda_available()) {
+    EXPECT_EQ(resolve_device(Device::auto_select), Device::cuda);
+  } else {
+    EXPECT_EQ(resolve_device(Device::auto_select), Device::cpu);
+    EXPECT_THROW(resolve_device(Device::cuda), Error);
+  }
+  EXPECT_EQ(resolve_device(Device::cpu), Device::cpu);
+}
