@@ -94,6 +94,8 @@ foreach(t sf_integrate sf_extract)
   endif()
 endforeach()
 scanforge_module(session DEPS sf_pipeline)
+scanforge_module(compare DEPS sf_mesh sf_sim)
+scanforge_module(refine DEPS sf_volume sf_integrate)
 
 if(SCANFORGE_HAVE_CUDA)
   file(GLOB SCANFORGE_CUDA_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/backend/cuda/*.cu)
@@ -111,7 +113,7 @@ if(SCANFORGE_HAVE_CUDA)
 endif()
 
 add_library(scanforge_lib INTERFACE)
-target_link_libraries(scanforge_lib INTERFACE sf_session sf_pipeline sf_backend sf_sim sf_integrate
+target_link_libraries(scanforge_lib INTERFACE sf_compare sf_refine sf_session sf_pipeline sf_backend sf_sim sf_integrate
   sf_extract sf_volume sf_capture sf_mesh sf_image sf_io)
 
 # ---------------------------------------------------------------------------------------

@@ -62,11 +62,18 @@ class TsdfVolume {
   const std::vector<std::uint8_t>& touched_blocks() const { return touched_; }
   /// Marks every block touched (used after loading a volume from disk).
   void mark_all_touched();
+  /// One byte per 8^3 block: nonzero when some frame saw the whole block as empty space (every
+  /// voxel centre at least mu in front of the measured surface): space carving at block
+  /// resolution, so the extraction knows seen-empty space from never-seen space without the
+  /// integration visiting every voxel of the frustum.
+  std::vector<std::uint8_t>& free_blocks() { return free_; }
+  const std::vector<std::uint8_t>& free_blocks() const { return free_; }
 
  private:
   VolumeGeometry geom_;
   std::vector<Voxel> voxels_;
   std::vector<std::uint8_t> touched_;
+  std::vector<std::uint8_t> free_;
 };
 
 /// Saved volumes: NumPy .npy, float32, C order, shape (nz, ny, nx, 2) = (tsdf, weight), with a

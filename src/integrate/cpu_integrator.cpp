@@ -104,6 +104,18 @@ class CpuIntegrator final : public Integrator {
       }
       updated.fetch_add(n_up, std::memory_order_relaxed);
     });
+    // Pass 3: space carving at block resolution (blocks this frame saw entirely empty).
+    const core::DepthPyramidView pyr = build_depth_pyramid(frame, pf_, pyramid_);
+    auto& free_blocks = volume_.free_blocks();
+    const int nbz = g.bz();
+    tbb::parallel_for(tbb::blocked_range<int>(0, nbz), [&](const tbb::blocked_range<int>& r) {
+      for (int bz = r.begin(); bz < r.end(); ++bz)
+        for (int by = 0; by < nby; ++by)
+          for (int bx = 0; bx < nbx; ++bx) {
+            const std::size_t b = std::size_t(bx) + std::size_t(nbx) * (std::size_t(by) + std::size_t(nby) * bz);
+            if (!free_blocks[b] && core::block_seen_empty(grid_, cam, pyr, pf_, bx, by, bz)) free_blocks[b] = 1;
+          }
+    });
     total_ += updated.load();
     return updated.load();
   }
@@ -120,6 +132,7 @@ class CpuIntegrator final : public Integrator {
   core::BlockGridF grid_{};
   std::vector<std::atomic<std::uint32_t>> stamps_;
   std::vector<std::uint32_t> blocks_;
+  std::vector<float> pyramid_;
   std::uint32_t frame_counter_ = 0;
   std::size_t total_ = 0;
 };

@@ -34,3 +34,60 @@ SF_HD long long block_of_point(const BlockGridF& g, float x, float y, float z) {
 }
 
 }  // namespace scanforge::core
+
+namespace scanforge::core {
+
+/// Min-depth pyramid of a frame: level 0 is the depth with every unusable pixel (invalid,
+/// out of range, zero-weight confidence) set to 0; texel (i, j) of level L is the minimum over
+/// the pixels [i 2^L, (i+1) 2^L) x [j 2^L, (j+1) 2^L). Stored flat, level after level.
+struct DepthPyramidView {
+  const float* data = nullptr;
+  int levels = 0;
+  int offset[16] = {};
+  int w[16] = {}, h[16] = {};
+};
+
+/// Minimum depth over the pixel rectangle [u0, u1] x [v0, v1] or a superset of it (so the
+/// answer is never larger than the true minimum).
+SF_HD float pyramid_min(const DepthPyramidView& p, int u0, int v0, int u1, int v1) {
+  int L = 0;
+  while (L + 1 < p.levels && (((u1 >> L) - (u0 >> L)) > 1 || ((v1 >> L) - (v0 >> L)) > 1)) ++L;
+  const float* lv = p.data + p.offset[L];
+  const int a0 = u0 >> L, a1 = u1 >> L, b0 = v0 >> L, b1 = v1 >> L, W = p.w[L];
+  float m = lv[b0 * W + a0];
+  const float m1 = lv[b0 * W + a1], m2 = lv[b1 * W + a0], m3 = lv[b1 * W + a1];
+  m = m1 < m ? m1 : m;
+  m = m2 < m ? m2 : m;
+  m = m3 < m ? m3 : m;
+  return m;
+}
+
+/// True when every voxel centre of block (bx, by, bz) projects into the image and lies more
+/// than mu in front of the surface measured at its pixel: the frame saw the whole block empty.
+SF_HD bool block_seen_empty(const BlockGridF& g, const CameraF& cam, const DepthPyramidView& pyr,
+                            const IntegrateParamsF& p, int bx, int by, int bz) {
+  float umin = 1e30f, umax = -1e30f, vmin = 1e30f, vmax = -1e30f, zmax = 0.0f;
+  for (int c = 0; c < 8; ++c) {
+    // Corners of the box spanned by the block's voxel centres.
+    const float xw = g.origin[0] + g.voxel_size * float(bx * 8 + ((c & 1) ? 7 : 0));
+    const float yw = g.origin[1] + g.voxel_size * float(by * 8 + ((c & 2) ? 7 : 0));
+    const float zw = g.origin[2] + g.voxel_size * float(bz * 8 + ((c & 4) ? 7 : 0));
+    float xc, yc, zc;
+    transform_point(cam.T_cw, xw, yw, zw, xc, yc, zc);
+    if (!(zc > p.min_depth_m)) return false;
+    const float iz = 1.0f / zc;
+    const float u = cam.fx * xc * iz + cam.cx, v = cam.fy * yc * iz + cam.cy;
+    umin = u < umin ? u : umin;
+    umax = u > umax ? u : umax;
+    vmin = v < vmin ? v : vmin;
+    vmax = v > vmax ? v : vmax;
+    zmax = zc > zmax ? zc : zmax;
+  }
+  // Voxels sample the nearest pixel: the pixels their centres can reach.
+  const float fu0 = umin + 0.5f, fu1 = umax + 0.5f, fv0 = vmin + 0.5f, fv1 = vmax + 0.5f;
+  if (!(fu0 >= 0.0f) || !(fv0 >= 0.0f) || !(fu1 < float(cam.width)) || !(fv1 < float(cam.height))) return false;
+  const float dmin = pyramid_min(pyr, int(fu0), int(fv0), int(fu1), int(fv1));
+  return dmin > 0.0f && dmin - zmax > p.trunc_m;
+}
+
+}  // namespace scanforge::core

@@ -2,7 +2,9 @@
 // Conversions from the public, double-precision types to the float structs the per-voxel
 // kernels take. Shared by the CPU and CUDA backends so both run on identical inputs.
 #include <cmath>
+#include <algorithm>
 #include <string>
+#include <vector>
 
 #include "core/tsdf_math.hpp"
 #include "integrate/frame_blocks.hpp"
@@ -66,6 +68,53 @@ inline core::CameraF camera_of(const Frame& f) {
   c.width = f.width;
   c.height = f.height;
   return c;
+}
+
+}  // namespace scanforge
+
+namespace scanforge {
+
+/// Builds the min-depth pyramid of `f` (see core::DepthPyramidView) into `buf`.
+inline core::DepthPyramidView build_depth_pyramid(const Frame& f, const core::IntegrateParamsF& p,
+                                                  std::vector<float>& buf) {
+  core::DepthPyramidView v;
+  int w = f.width, h = f.height;
+  std::size_t total = 0;
+  int levels = 0;
+  for (int lw = w, lh = h; levels < 16; ++levels) {
+    v.w[levels] = lw;
+    v.h[levels] = lh;
+    v.offset[levels] = int(total);
+    total += std::size_t(lw) * lh;
+    if (lw == 1 && lh == 1) { ++levels; break; }
+    lw = (lw + 1) / 2;
+    lh = (lh + 1) / 2;
+  }
+  v.levels = levels;
+  buf.resize(total);
+  const std::uint8_t* conf = f.confidence.empty() ? nullptr : f.confidence.data();
+  for (std::size_t i = 0; i < std::size_t(w) * h; ++i) {
+    const float d = f.depth_m[i];
+    const bool ok = d >= p.min_depth_m && d <= p.max_depth_m && (!conf || p.conf_weight[conf[i] > 2 ? 2 : conf[i]] > 0.0f);
+    buf[i] = ok ? d : 0.0f;
+  }
+  for (int L = 1; L < levels; ++L) {
+    const float* src = buf.data() + v.offset[L - 1];
+    float* dst = buf.data() + v.offset[L];
+    const int sw = v.w[L - 1], sh = v.h[L - 1];
+    for (int j = 0; j < v.h[L]; ++j)
+      for (int i = 0; i < v.w[L]; ++i) {
+        float m = src[(2 * j) * sw + 2 * i];
+        if (2 * i + 1 < sw) m = std::min(m, src[(2 * j) * sw + 2 * i + 1]);
+        if (2 * j + 1 < sh) {
+          m = std::min(m, src[(2 * j + 1) * sw + 2 * i]);
+          if (2 * i + 1 < sw) m = std::min(m, src[(2 * j + 1) * sw + 2 * i + 1]);
+        }
+        dst[j * v.w[L] + i] = m;
+      }
+  }
+  v.data = buf.data();
+  return v;
 }
 
 }  // namespace scanforge

@@ -60,6 +60,7 @@ TsdfVolume::TsdfVolume(const VolumeGeometry& g) : geom_(g) {
     throw Error(ErrorKind::invalid_input, "invalid volume geometry");
   voxels_.assign(g.voxel_count(), Voxel{});
   touched_.assign(g.block_count(), 0);
+  free_.assign(g.block_count(), 0);
 }
 
 void TsdfVolume::mark_all_touched() { touched_.assign(geom_.block_count(), 1); }

@@ -84,6 +84,7 @@ TEST(CudaParity, VolumesAgreeAfterTheSame100Frames) {
   EXPECT_EQ(weight_mismatch, 0u);
   EXPECT_EQ(tsdf_mismatch, 0u) << "max |dtsdf| = " << max_dt;
   EXPECT_EQ(cpu.touched_blocks(), gpu.touched_blocks());
+  EXPECT_EQ(cpu.free_blocks(), gpu.free_blocks());
 }
 
 TEST(CudaParity, SameMeshFromTheSameVolume) {

@@ -194,3 +194,37 @@ TEST(VolumeGeometry, RefusesVolumesOverTheBudgetWithAVoxelSizeThatFits) {
   EXPECT_EQ(g.nx, 101);
   EXPECT_NEAR(g.bounds().max.x - g.bounds().min.x, 1.0, 1e-9);
 }
+
+TEST(CpuIntegrator, CarvesBlocksSeenEntirelyEmpty) {
+  VolumeGeometry g = small_grid();
+  g.nx = g.ny = 16;
+  g.origin_m = {-0.0375, -0.0375, 0.3};
+  g.nz = 80;  // z from 0.3 to 0.695 m
+  IntegrationParams ip;
+  ip.truncation_m = 0.01;
+  auto integ = make_cpu_integrator(g, ip);
+  const float D = 0.55f;
+  Frame f = plane_frame(D, 160, 120);
+  f.K = {150.0, 150.0, 79.5, 59.5, 160, 120};
+  integ->integrate(f);
+  const TsdfVolume& v = integ->volume();
+  std::size_t n_free = 0;
+  for (int bz = 0; bz < g.bz(); ++bz) {
+    // Block bz spans voxel centres z0 .. z0 + 7 voxels.
+    const double z0 = g.origin_m.z + bz * 8 * g.voxel_size_m, z1 = z0 + 7 * g.voxel_size_m;
+    for (int by = 0; by < g.by(); ++by)
+      for (int bx = 0; bx < g.bx(); ++bx) {
+        const bool is_free = v.free_blocks()[std::size_t(bx) + g.bx() * (by + std::size_t(g.by()) * bz)] != 0;
+        if (z1 > D - ip.truncation_m) EXPECT_FALSE(is_free) << "block reaching the surface band, bz=" << bz;
+        if (z1 < D - ip.truncation_m - 0.01) EXPECT_TRUE(is_free) << "block well in front of the plane, bz=" << bz;
+        n_free += is_free;
+      }
+  }
+  EXPECT_GT(n_free, 0u);
+  // Invalid depth never carves.
+  auto integ2 = make_cpu_integrator(g, ip);
+  Frame bad = f;
+  std::fill(bad.depth_m.begin(), bad.depth_m.end(), 0.0f);
+  integ2->integrate(bad);
+  for (auto b : integ2->volume().free_blocks()) EXPECT_EQ(b, 0);
+}

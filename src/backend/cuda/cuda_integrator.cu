@@ -81,6 +81,42 @@ __global__ void __launch_bounds__(512) integrate_blocks(Voxel* __restrict__ vox,
   if (local) atomicAdd(updated, (unsigned long long)local);
 }
 
+// One thread per texel of every level: texel (i, j) of level L is the minimum of level 0 over
+// its 2^L x 2^L footprint (a single launch; each level-0 pixel is read once per level).
+__global__ void build_pyramid(const float* __restrict__ depth, const std::uint8_t* __restrict__ conf,
+                              core::IntegrateParamsF p, core::DepthPyramidView pyr, float* __restrict__ out) {
+  const int t = blockIdx.x * blockDim.x + threadIdx.x;
+  const int total = pyr.offset[pyr.levels - 1] + 1;
+  if (t >= total) return;
+  int L = 0;
+  while (L + 1 < pyr.levels && t >= pyr.offset[L + 1]) ++L;
+  const int local = t - pyr.offset[L];
+  const int i = local % pyr.w[L], j = local / pyr.w[L];
+  const int W = pyr.w[0], H = pyr.h[0];
+  const int u0 = i << L, v0 = j << L;
+  const int u1 = min(u0 + (1 << L), W), v1 = min(v0 + (1 << L), H);
+  float m = 3.4e38f;
+  for (int v = v0; v < v1; ++v)
+    for (int u = u0; u < u1; ++u) {
+      const int pix = v * W + u;
+      const float d = depth[pix];
+      const bool ok = d >= p.min_depth_m && d <= p.max_depth_m && (!conf || p.conf_weight[conf[pix] > 2 ? 2 : conf[pix]] > 0.0f);
+      const float x = ok ? d : 0.0f;
+      m = x < m ? x : m;
+    }
+  out[t] = m;
+}
+
+__global__ void carve_blocks(core::BlockGridF g, core::CameraF cam, core::DepthPyramidView pyr,
+                             core::IntegrateParamsF p, std::uint8_t* __restrict__ free_blocks) {
+  const unsigned b = blockIdx.x * blockDim.x + threadIdx.x;
+  const unsigned nb = unsigned(g.nbx) * unsigned(g.nby) * unsigned(g.nbz);
+  if (b >= nb || free_blocks[b]) return;
+  const int bx = int(b % unsigned(g.nbx)), by = int((b / unsigned(g.nbx)) % unsigned(g.nby)),
+            bz = int(b / (unsigned(g.nbx) * unsigned(g.nby)));
+  if (core::block_seen_empty(g, cam, pyr, p, bx, by, bz)) free_blocks[b] = 1;
+}
+
 __global__ void init_volume(Voxel* vox, std::size_t n) {
   for (std::size_t i = blockIdx.x * std::size_t(blockDim.x) + threadIdx.x; i < n;
        i += std::size_t(gridDim.x) * blockDim.x)

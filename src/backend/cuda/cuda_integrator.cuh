@@ -31,6 +31,27 @@ __global__ void __launch_bounds__(512) integrate_blocks(Voxel* __restrict__ vox,
                                  float oy, float oz, float vs, const unsigned* __restrict__ list,
                                  const unsigned* __restrict__ count, unsigned long long* __restrict__ updated);
 __global__ void init_volume(Voxel* vox, std::size_t n);
+__global__ void build_pyramid(const float* __restrict__ depth, const std::uint8_t* __restrict__ conf,
+                              core::IntegrateParamsF p, core::DepthPyramidView pyr, float* __restrict__ out);
+__global__ void carve_blocks(core::BlockGridF g, core::CameraF cam, core::DepthPyramidView pyr,
+                             core::IntegrateParamsF p, std::uint8_t* __restrict__ free_blocks);
+
+/// Level sizes and offsets of the min-depth pyramid (as build_depth_pyramid lays it out).
+inline core::DepthPyramidView pyramid_layout(int w, int h) {
+  core::DepthPyramidView v;
+  int total = 0, levels = 0;
+  for (int lw = w, lh = h; levels < 16; ++levels) {
+    v.w[levels] = lw;
+    v.h[levels] = lh;
+    v.offset[levels] = total;
+    total += lw * lh;
+    if (lw == 1 && lh == 1) { ++levels; break; }
+    lw = (lw + 1) / 2;
+    lh = (lh + 1) / 2;
+  }
+  v.levels = levels;
+  return v;
+}
 
 class CudaIntegrator final : public Integrator {
  public:
@@ -48,6 +69,8 @@ class CudaIntegrator final : public Integrator {
     init_volume<<<1024, 256, 0, stream_>>>(vox_.get(), g.voxel_count());
     SF_CUDA_LAUNCH("init_volume");
     SF_CUDA(cudaMemsetAsync(touched_.get(), 0, g.block_count(), stream_));
+    free_.resize(g.block_count());
+    SF_CUDA(cudaMemsetAsync(free_.get(), 0, g.block_count(), stream_));
     SF_CUDA(cudaMemsetAsync(stamps_.get(), 0, g.block_count() * sizeof(unsigned), stream_));
     SF_CUDA(cudaMemsetAsync(updated_.get(), 0, sizeof(unsigned long long), stream_));
     int dev = 0;
@@ -123,6 +146,16 @@ class CudaIntegrator final : public Integrator {
                                                     float(g.origin_m.y), float(g.origin_m.z), float(g.voxel_size_m),
                                                     list_.get(), counters_.get(), updated_.get());
     SF_CUDA_LAUNCH("integrate_blocks");
+    // Space carving at block resolution: the min-depth pyramid, then one thread per block.
+    core::DepthPyramidView pyr = pyramid_layout(f.width, f.height);
+    pyramid_.resize(std::size_t(pyr.offset[pyr.levels - 1]) + 1);
+    const int total = pyr.offset[pyr.levels - 1] + 1;
+    build_pyramid<<<(total + 255) / 256, 256, 0, stream_>>>(d_depth, dconf, pf_, pyr, pyramid_.get());
+    SF_CUDA_LAUNCH("build_pyramid");
+    pyr.data = pyramid_.get();
+    const unsigned nb = unsigned(g.block_count());
+    carve_blocks<<<(nb + 127) / 128, 128, 0, stream_>>>(grid_, fa.cam, pyr, pf_, free_.get());
+    SF_CUDA_LAUNCH("carve_blocks");
     dirty_ = true;
   }
   cudaStream_t stream() const { return stream_; }
@@ -131,6 +164,8 @@ class CudaIntegrator final : public Integrator {
     if (dirty_) {
       SF_CUDA(cudaMemcpyAsync(host_.data(), vox_.get(), host_.size() * sizeof(Voxel), cudaMemcpyDeviceToHost, stream_));
       SF_CUDA(cudaMemcpyAsync(host_.touched_blocks().data(), touched_.get(), host_.touched_blocks().size(),
+                              cudaMemcpyDeviceToHost, stream_));
+      SF_CUDA(cudaMemcpyAsync(host_.free_blocks().data(), free_.get(), host_.free_blocks().size(),
                               cudaMemcpyDeviceToHost, stream_));
       SF_CUDA(cudaStreamSynchronize(stream_));
       dirty_ = false;
@@ -156,7 +191,8 @@ class CudaIntegrator final : public Integrator {
   DeviceBuffer<float> depth_[2];
   DeviceBuffer<std::uint8_t> conf_[2];
   DeviceBuffer<Voxel> vox_;
-  DeviceBuffer<std::uint8_t> touched_;
+  DeviceBuffer<std::uint8_t> touched_, free_;
+  DeviceBuffer<float> pyramid_;
   DeviceBuffer<unsigned> stamps_, list_, counters_;
   DeviceBuffer<unsigned long long> updated_;
   unsigned frame_counter_ = 0;
