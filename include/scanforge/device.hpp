@@ -17,6 +17,9 @@ bool cuda_available();
 /// Resolves auto_select to cpu or cuda; throws Error(device) when cuda is requested but absent.
 Device resolve_device(Device requested);
 
+/// True when extraction itself can run on CUDA (not yet: it always runs on the CPU).
+bool cuda_extraction_available();
+
 /// Number of CPU worker threads used by CPU kernels (0 = all hardware threads).
 void set_cpu_threads(int threads);
 int cpu_threads();

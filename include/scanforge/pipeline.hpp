@@ -42,7 +42,8 @@ struct ReconstructReport {
   ExtractStats extraction;
   std::size_t triangles = 0, vertices = 0;
   std::map<std::string, double> stage_seconds;        ///< "bounds", "integrate", "extract", "write"
-  std::string device;
+  std::string device;          ///< integration device
+  std::string extract_device;  ///< extraction device
   std::filesystem::path output;
   std::string to_json() const;
 };

@@ -9,5 +9,4 @@
 namespace scanforge::cuda {
 bool available();  ///< a CUDA device is present and usable
 std::unique_ptr<Integrator> make_integrator(const VolumeGeometry& geometry, const IntegrationParams& params);
-ExtractResult extract_surface(const TsdfVolume& volume, const ExtractParams& params);
 }  // namespace scanforge::cuda

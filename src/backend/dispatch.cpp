@@ -88,12 +88,13 @@ std::unique_ptr<Integrator> make_integrator(const VolumeGeometry& geometry, cons
   return make_cpu_integrator(geometry, params);
 }
 
+bool cuda_extraction_available() { return false; }
+
 ExtractResult extract_surface(const TsdfVolume& volume, const ExtractParams& params, Device device) {
-  Device d = resolve_device(device);
-#ifdef SCANFORGE_HAVE_CUDA
-  if (d == Device::cuda) return cuda::extract_surface(volume, params);
-#endif
-  (void)d;
+  // There is no CUDA extractor yet: a request for CUDA is validated (so --device cuda still
+  // fails clearly where no GPU exists) and the extraction runs on the CPU, which is what the
+  // report's "extract_device" says.
+  (void)resolve_device(device);
   return extract_surface_cpu(volume, params);
 }
 

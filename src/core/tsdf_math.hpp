@@ -61,12 +61,30 @@ SF_HD void tsdf_update(float& tsdf, float& weight, float sdf_m, float w_obs,
   weight = Wn < p.max_weight ? Wn : p.max_weight;
 }
 
-/// Integrates one voxel at world position (xw, yw, zw). Returns true when it was updated.
-SF_HD bool integrate_voxel(float& tsdf, float& weight, float xw, float yw, float zw,
-                           const CameraF& cam, const float* depth_m, const std::uint8_t* conf,
-                           const IntegrateParamsF& p) {
-  float xc, yc, zc;
-  transform_point(cam.T_cw, xw, yw, zw, xc, yc, zc);
+/// The voxel grid seen from the camera: voxel (x, y, z) sits at camera point
+/// c0 + x a0 + y a1 + z a2. Computed once per frame on the host (in double), so that the CPU
+/// loop and the CUDA kernel evaluate exactly the same float expressions per voxel.
+struct GridInCameraF {
+  float c0[3];
+  float a0[3], a1[3], a2[3];
+};
+
+/// Camera point of the row (y, z) of the grid (x = 0); the voxel x of that row is
+/// row + x a0. Both backends use these two functions, in this order, so they round alike.
+SF_HD void grid_row_in_camera(const GridInCameraF& g, int y, int z, float r[3]) {
+  for (int k = 0; k < 3; ++k) r[k] = (g.c0[k] + float(y) * g.a1[k]) + float(z) * g.a2[k];
+}
+SF_HD void grid_voxel_in_camera(const GridInCameraF& g, const float r[3], int x, float& xc, float& yc,
+                                float& zc) {
+  xc = r[0] + float(x) * g.a0[0];
+  yc = r[1] + float(x) * g.a0[1];
+  zc = r[2] + float(x) * g.a0[2];
+}
+
+/// Integrates one voxel at camera position (xc, yc, zc). Returns true when it was updated.
+SF_HD bool integrate_voxel_cam(float& tsdf, float& weight, float xc, float yc, float zc,
+                               const CameraF& cam, const float* depth_m, const std::uint8_t* conf,
+                               const IntegrateParamsF& p) {
   int u, v;
   if (!project_nearest(cam, xc, yc, zc, u, v)) return false;
   const int pix = v * cam.width + u;
@@ -78,6 +96,15 @@ SF_HD bool integrate_voxel(float& tsdf, float& weight, float xw, float yw, float
   if (!(w > 0.0f)) return false;
   tsdf_update(tsdf, weight, sdf, w, p);
   return true;
+}
+
+/// Integrates one voxel at world position (xw, yw, zw). Returns true when it was updated.
+SF_HD bool integrate_voxel(float& tsdf, float& weight, float xw, float yw, float zw,
+                           const CameraF& cam, const float* depth_m, const std::uint8_t* conf,
+                           const IntegrateParamsF& p) {
+  float xc, yc, zc;
+  transform_point(cam.T_cw, xw, yw, zw, xc, yc, zc);
+  return integrate_voxel_cam(tsdf, weight, xc, yc, zc, cam, depth_m, conf, p);
 }
 
 }  // namespace scanforge::core

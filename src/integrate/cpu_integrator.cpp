@@ -53,6 +53,7 @@ class CpuIntegrator final : public Integrator {
     tbb::enumerable_thread_specific<std::vector<std::uint32_t>> lists;
     tbb::parallel_for(tbb::blocked_range<int>(0, frame.height, 8), [&](const tbb::blocked_range<int>& r) {
       auto& local = lists.local();
+      long long last = -1;
       for (int v = r.begin(); v < r.end(); ++v) {
         for (int u = 0; u < frame.width; ++u) {
           const float d = depth[std::size_t(v) * frame.width + u];
@@ -65,9 +66,13 @@ class CpuIntegrator final : public Integrator {
             float xw, yw, zw;
             core::transform_point(T_wc, rx * z, ry * z, z, xw, yw, zw);
             const long long b = core::block_of_point(grid_, xw, yw, zw);
-            if (b < 0) continue;
-            if (stamps_[std::size_t(b)].exchange(stamp, std::memory_order_relaxed) != stamp)
-              local.push_back(std::uint32_t(b));
+            if (b < 0 || b == last) continue;
+            last = b;
+            // A plain load first: most samples land in a block already claimed this frame, and
+            // an atomic exchange on a shared cache line would make the cores fight over it.
+            auto& st = stamps_[std::size_t(b)];
+            if (st.load(std::memory_order_relaxed) == stamp) continue;
+            if (st.exchange(stamp, std::memory_order_relaxed) != stamp) local.push_back(std::uint32_t(b));
           }
         }
       }
@@ -79,8 +84,7 @@ class CpuIntegrator final : public Integrator {
     // Pass 2: the per-voxel update over the collected blocks.
     const VolumeGeometry& g = volume_.geometry();
     const int nbx = g.bx(), nby = g.by();
-    const float vs = float(g.voxel_size_m);
-    const float ox = float(g.origin_m.x), oy = float(g.origin_m.y), oz = float(g.origin_m.z);
+    const core::GridInCameraF gc = grid_in_camera(g, frame);
     Voxel* vox = volume_.data();
     auto& touched = volume_.touched_blocks();
     std::atomic<std::size_t> updated{0};
@@ -97,9 +101,13 @@ class CpuIntegrator final : public Integrator {
         for (int z = z0; z < z1; ++z)
           for (int y = y0; y < y1; ++y) {
             Voxel* row = vox + volume_.index(0, y, z);
-            for (int x = x0; x < x1; ++x)
-              n_up += core::integrate_voxel(row[x].tsdf, row[x].weight, ox + vs * float(x),
-                                            oy + vs * float(y), oz + vs * float(z), cam, depth, conf, pf_);
+            float rc[3];
+            core::grid_row_in_camera(gc, y, z, rc);
+            for (int x = x0; x < x1; ++x) {
+              float xc, yc, zc;
+              core::grid_voxel_in_camera(gc, rc, x, xc, yc, zc);
+              n_up += core::integrate_voxel_cam(row[x].tsdf, row[x].weight, xc, yc, zc, cam, depth, conf, pf_);
+            }
           }
       }
       updated.fetch_add(n_up, std::memory_order_relaxed);

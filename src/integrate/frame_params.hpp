@@ -53,6 +53,20 @@ inline void validate_frame(const Frame& f) {
     throw Error(ErrorKind::invalid_input, "frame " + f.name + ": invalid intrinsics");
 }
 
+/// The grid's voxel centres in the camera frame of `f` (computed in double, stored as float).
+inline core::GridInCameraF grid_in_camera(const VolumeGeometry& g, const Frame& f) {
+  const Rigid3d T_cw = f.T_world_camera.inverse();
+  core::GridInCameraF out{};
+  const Vec3d c0 = T_cw * g.origin_m;
+  for (int k = 0; k < 3; ++k) {
+    out.c0[k] = float(c0[k]);
+    out.a0[k] = float(T_cw.R.m[k][0] * g.voxel_size_m);
+    out.a1[k] = float(T_cw.R.m[k][1] * g.voxel_size_m);
+    out.a2[k] = float(T_cw.R.m[k][2] * g.voxel_size_m);
+  }
+  return out;
+}
+
 /// World-to-camera float camera for the kernels.
 inline core::CameraF camera_of(const Frame& f) {
   const Rigid3d T_cw = f.T_world_camera.inverse();

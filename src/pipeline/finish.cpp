@@ -70,7 +70,7 @@ FinishReport finish_volume(const TsdfVolume& volume, const FinishOptions& opt) {
   ExtractResult ex = extract_surface(volume, opt.extraction, opt.device);
   rep.extract_s = seconds_since(t0);
   rep.extraction = ex.stats;
-  rep.device = to_string(resolve_device(opt.device));
+  rep.device = cuda_extraction_available() ? to_string(resolve_device(opt.device)) : "cpu";
 
   auto t1 = Clock::now();
   Mesh out;

@@ -161,6 +161,7 @@ ReconstructReport reconstruct(const ReconstructOptions& opt, const ProgressFn& p
   FinishReport fr = finish_volume(vol, fo);
   if (progress) progress("write", 1.0);
   rep.extraction = fr.extraction;
+  rep.extract_device = fr.device;
   rep.vertices = fr.vertices;
   rep.triangles = fr.triangles;
   rep.stage_seconds["extract"] = fr.extract_s;
@@ -175,6 +176,7 @@ std::string ReconstructReport::to_json() const {
   j["layout"] = capture.layout;
   j["output"] = output.string();
   j["device"] = device;
+  j["extract_device"] = extract_device;
   j["frames"] = {{"listed", capture.frames_listed},
                  {"read", frames_read},
                  {"integrated", frames_integrated},

@@ -38,8 +38,16 @@ TempDir::~TempDir() {
   if (!path_.empty()) fs::remove_all(path_, ec);
 }
 
-fs::path source_dir() { return SCANFORGE_SOURCE_DIR; }
-fs::path cli_path() { return SCANFORGE_CLI; }
+// Both can be overridden from the environment, for binaries run away from their build tree
+// (the GPU machine).
+fs::path source_dir() {
+  if (const char* env = std::getenv("SCANFORGE_SOURCE_DIR")) return env;
+  return SCANFORGE_SOURCE_DIR;
+}
+fs::path cli_path() {
+  if (const char* env = std::getenv("SCANFORGE_CLI")) return env;
+  return SCANFORGE_CLI;
+}
 
 int run_command(const std::string& command, std::string* output) {
   std::string cmd = command + " 2>&1";

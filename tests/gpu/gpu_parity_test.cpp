@@ -89,6 +89,7 @@ TEST(CudaParity, VolumesAgreeAfterTheSame100Frames) {
 
 TEST(CudaParity, SameMeshFromTheSameVolume) {
   SF_REQUIRE_GPU();
+  if (!cuda_extraction_available()) GTEST_SKIP() << "no CUDA extractor yet: extraction runs on the CPU";
   TsdfVolume vol = integrate_all(Device::cpu);
   ExtractParams p;
   ExtractResult a = extract_surface(vol, p, Device::cpu);

@@ -55,8 +55,8 @@ __global__ void mark_blocks(const float* __restrict__ depth, const std::uint8_t*
 
 __global__ void __launch_bounds__(512) integrate_blocks(Voxel* __restrict__ vox, std::uint8_t* __restrict__ touched,
                                  const float* __restrict__ depth, const std::uint8_t* __restrict__ conf, FrameArgs fa,
-                                 core::IntegrateParamsF p, int nx, int ny, int nz, int nbx, int nby, float ox,
-                                 float oy, float oz, float vs, const unsigned* __restrict__ list,
+                                 core::IntegrateParamsF p, core::GridInCameraF gc, int nx, int ny, int nz, int nbx,
+                                 int nby, const unsigned* __restrict__ list,
                                  const unsigned* __restrict__ count, unsigned long long* __restrict__ updated) {
   const unsigned n = *count;
   const int lx = threadIdx.x & 7, ly = (threadIdx.x >> 3) & 7, lz = threadIdx.x >> 6;
@@ -70,8 +70,10 @@ __global__ void __launch_bounds__(512) integrate_blocks(Voxel* __restrict__ vox,
     if (x < nx && y < ny && z < nz) {
       Voxel& vx = vox[std::size_t(x) + std::size_t(nx) * (std::size_t(y) + std::size_t(ny) * z)];
       float t = vx.tsdf, w = vx.weight;
-      if (core::integrate_voxel(t, w, ox + vs * float(x), oy + vs * float(y), oz + vs * float(z), fa.cam, depth,
-                                conf, p)) {
+      float rc[3], xc, yc, zc;
+      core::grid_row_in_camera(gc, y, z, rc);
+      core::grid_voxel_in_camera(gc, rc, x, xc, yc, zc);
+      if (core::integrate_voxel_cam(t, w, xc, yc, zc, fa.cam, depth, conf, p)) {
         vx.tsdf = t;
         vx.weight = w;
         ++local;

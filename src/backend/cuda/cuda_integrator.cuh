@@ -27,8 +27,8 @@ __global__ void mark_blocks(const float* __restrict__ depth, const std::uint8_t*
                             unsigned* __restrict__ count, unsigned capacity);
 __global__ void __launch_bounds__(512) integrate_blocks(Voxel* __restrict__ vox, std::uint8_t* __restrict__ touched,
                                  const float* __restrict__ depth, const std::uint8_t* __restrict__ conf, FrameArgs fa,
-                                 core::IntegrateParamsF p, int nx, int ny, int nz, int nbx, int nby, float ox,
-                                 float oy, float oz, float vs, const unsigned* __restrict__ list,
+                                 core::IntegrateParamsF p, core::GridInCameraF gc, int nx, int ny, int nz, int nbx,
+                                 int nby, const unsigned* __restrict__ list,
                                  const unsigned* __restrict__ count, unsigned long long* __restrict__ updated);
 __global__ void init_volume(Voxel* vox, std::size_t n);
 __global__ void build_pyramid(const float* __restrict__ depth, const std::uint8_t* __restrict__ conf,
@@ -141,9 +141,8 @@ class CudaIntegrator final : public Integrator {
                                         counters_.get(), unsigned(list_.size()));
     SF_CUDA_LAUNCH("mark_blocks");
     const VolumeGeometry& g = host_.geometry();
-    integrate_blocks<<<sms_ * 4, 512, 0, stream_>>>(vox_.get(), touched_.get(), d_depth, dconf, fa, pf_, g.nx,
-                                                    g.ny, g.nz, g.bx(), g.by(), float(g.origin_m.x),
-                                                    float(g.origin_m.y), float(g.origin_m.z), float(g.voxel_size_m),
+    integrate_blocks<<<sms_ * 4, 512, 0, stream_>>>(vox_.get(), touched_.get(), d_depth, dconf, fa, pf_,
+                                                    grid_in_camera(g, f), g.nx, g.ny, g.nz, g.bx(), g.by(),
                                                     list_.get(), counters_.get(), updated_.get());
     SF_CUDA_LAUNCH("integrate_blocks");
     // Space carving at block resolution: the min-depth pyramid, then one thread per block.
