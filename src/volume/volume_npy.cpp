@@ -19,6 +19,7 @@
 #include <nlohmann/json.hpp>
 
 #include "io/file_io.hpp"
+#include "volume/volume_npy_internal.hpp"
 #include "scanforge/error.hpp"
 #include "scanforge/volume.hpp"
 
@@ -81,7 +82,7 @@ class DictParser {
         h.shape = int_tuple();
         have_shape = true;
       } else {
-        fail("unexpected key '" + key.substr(0, 40) + "'");
+        fail("unexpected key '" + io::printable(key, 40) + "'");
       }
       skip_ws();
       if (peek() == ',') {
@@ -144,7 +145,7 @@ class DictParser {
     if (i_ == start || (i_ == start + 1 && (s_[start] == '-' || s_[start] == '+'))) fail("expected an integer");
     std::string digits(s_.substr(start, i_ - start));
     if (peek() == 'L') ++i_;  // Python 2 longs, as in headers written by old NumPy: (2L, 3L)
-    if (i_ - start > 18) fail("dimension " + digits.substr(0, 40) + " is too large");
+    if (i_ - start > 18) fail("dimension " + io::printable(digits, 40) + " is too large");
     return std::stoll(digits);
   }
   std::vector<long long> int_tuple() {
@@ -188,20 +189,54 @@ std::string shape_text(const std::vector<long long>& s) {
 struct Sidecar {
   Vec3d origin_m;
   double voxel_size_m = 0;
+  // Optional block maps (TsdfVolume::touched_blocks / free_blocks) as hex bitmaps: nibble k
+  // holds blocks 4k..4k+3, lowest bit first. Without them every block counts as touched and
+  // none as seen empty.
+  std::string touched_hex, free_hex;
 };
 
-Sidecar read_sidecar(const fs::path& npy, const Limits& limits) {
-  const fs::path p = sidecar_path(npy);
-  std::error_code ec;
-  if (!fs::exists(p, ec))
-    bad(p, "missing: a saved volume needs its sidecar JSON beside " + npy.filename().string() +
-               " (origin_m, voxel_size_m)");
-  std::string text = io::read_file(p, std::min<std::size_t>(limits.max_text_bytes, std::size_t(1) << 20));
+std::string blocks_to_hex(const std::vector<std::uint8_t>& b) {
+  static const char* digits = "0123456789abcdef";
+  std::string out((b.size() + 3) / 4, '0');
+  for (std::size_t i = 0; i < b.size(); ++i)
+    if (b[i]) out[i / 4] = digits[(std::strchr(digits, out[i / 4]) - digits) | (1 << (i % 4))];
+  return out;
+}
+
+void hex_to_blocks(const std::string& hex, std::vector<std::uint8_t>& b, const fs::path& p, const char* key) {
+  if (hex.size() != (b.size() + 3) / 4)
+    bad(p, std::string("\"") + key + "\" has " + std::to_string(hex.size()) + " hex digits, expected " +
+               std::to_string((b.size() + 3) / 4) + " for this volume's blocks");
+  for (std::size_t i = 0; i < b.size(); ++i) {
+    const char c = hex[i / 4];
+    int v;
+    if (c >= '0' && c <= '9') v = c - '0';
+    else if (c >= 'a' && c <= 'f') v = c - 'a' + 10;
+    else bad(p, std::string("\"") + key + "\" must be a string of hex digits 0-9a-f");
+    b[i] = std::uint8_t((v >> (i % 4)) & 1);
+  }
+}
+
+Sidecar parse_sidecar(std::string_view text, const fs::path& p, const Limits& limits) {
+  // Nesting is bounded like every JSON file ScanForge reads (Limits::max_json_depth; raise it with --max-json-depth).
+  int depth = 0;
+  nlohmann::json::parser_callback_t cb = [&](int, nlohmann::json::parse_event_t event, nlohmann::json&) {
+    using E = nlohmann::json::parse_event_t;
+    if (event == E::object_start || event == E::array_start) {
+      if (++depth > limits.max_json_depth)
+        throw Error(ErrorKind::limit_exceeded, p.string() + ": JSON nesting deeper than " +
+                                                   std::to_string(limits.max_json_depth) +
+                                                   " levels, over the limit max_json_depth (Limits::max_json_depth; raise it with --max-json-depth)");
+    } else if (event == E::object_end || event == E::array_end) {
+      --depth;
+    }
+    return true;
+  };
   nlohmann::json j;
   try {
-    j = nlohmann::json::parse(text);
+    j = nlohmann::json::parse(text, cb);
   } catch (const nlohmann::json::exception& e) {
-    bad(p, std::string("not valid JSON: ") + e.what());
+    bad(p, std::string("not valid JSON: ") + io::printable(e.what(), 200));
   }
   if (!j.is_object()) bad(p, "expected a JSON object with origin_m and voxel_size_m");
   if (j.contains("format") && (!j["format"].is_string() || j["format"].get<std::string>() != kSidecarFormat))
@@ -221,7 +256,129 @@ Sidecar read_sidecar(const fs::path& npy, const Limits& limits) {
   s.voxel_size_m = v.get<double>();
   if (!std::isfinite(s.voxel_size_m) || !(s.voxel_size_m > 0))
     bad(p, "\"voxel_size_m\" must be a positive finite number of metres");
+  for (const char* key : {"touched_blocks_hex", "free_blocks_hex"}) {
+    if (!j.contains(key)) continue;
+    if (!j[key].is_string()) bad(p, std::string("\"") + key + "\" must be a string of hex digits");
+    (std::string(key) == "touched_blocks_hex" ? s.touched_hex : s.free_hex) = j[key].get<std::string>();
+  }
   return s;
+}
+
+/// Largest sidecar accepted (four numbers, a name and two block bitmaps of a quarter byte a block).
+std::size_t max_sidecar_bytes(const Limits& limits) {
+  return std::min<std::size_t>(limits.max_text_bytes, std::size_t(64) << 20);
+}
+
+Sidecar read_sidecar(const fs::path& npy, const Limits& limits) {
+  const fs::path p = sidecar_path(npy);
+  std::error_code ec;
+  if (!fs::exists(p, ec))
+    bad(p, "missing: a saved volume needs its sidecar JSON beside " + npy.filename().string() +
+               " (origin_m, voxel_size_m)");
+  return parse_sidecar(io::read_file(p, max_sidecar_bytes(limits)), p, limits);
+}
+
+/// What the .npy header says, checked against the limits and the file's size.
+struct NpyLayout {
+  std::uint64_t nx = 0, ny = 0, nz = 0;
+  std::uint64_t data_start = 0, data_bytes = 0;
+};
+
+/// Largest prefix parse_npy_header can need: magic, version, length and the longest dict.
+constexpr std::size_t kMaxNpyPrefix = 12 + (std::size_t(1) << 20);
+
+/// `head` holds the file's first min(file_size, kMaxNpyPrefix) bytes.
+NpyLayout parse_npy_header(std::string_view head, std::uint64_t file_size, const fs::path& p, const Limits& limits) {
+  if (file_size < 10 || head.size() < 10) bad(p, "too short for a .npy file");
+  const char* pre = head.data();
+  if (std::memcmp(pre, kMagic, 6) != 0) bad(p, "not a .npy file (bad magic; expected \\x93NUMPY)");
+  const int major = (unsigned char)pre[6], minor = (unsigned char)pre[7];
+  std::uint64_t header_len = 0, prefix = 0;
+  if (major == 1) {
+    header_len = (unsigned char)pre[8] | (std::uint64_t((unsigned char)pre[9]) << 8);
+    prefix = 10;
+  } else if (major == 2 || major == 3) {
+    if (file_size < 12 || head.size() < 12) bad(p, "too short for a .npy version 2/3 header");
+    header_len = std::uint64_t((unsigned char)pre[8]) | std::uint64_t((unsigned char)pre[9]) << 8 |
+                 std::uint64_t((unsigned char)pre[10]) << 16 | std::uint64_t((unsigned char)pre[11]) << 24;
+    prefix = 12;
+  } else {
+    bad(p, "unsupported .npy version " + std::to_string(major) + "." + std::to_string(minor));
+  }
+  if (minor != 0) bad(p, "unsupported .npy version " + std::to_string(major) + "." + std::to_string(minor));
+  if (header_len > (std::uint64_t(1) << 20)) bad(p, "bad .npy header: length " + std::to_string(header_len) + " is absurd");
+  if (prefix + header_len > file_size || prefix + header_len > head.size())
+    bad(p, "truncated: the file ends inside the .npy header");
+  std::string_view dict = head.substr(prefix, header_len);
+  if (dict.find('\0') != std::string_view::npos) bad(p, "bad .npy header: contains a NUL byte");
+
+  NpyHeader h = DictParser(dict, p).parse();
+  if (h.descr != "<f4")
+    bad(p, "dtype '" + io::printable(h.descr, 20) + "' is not supported: a saved volume is little-endian float32 ('<f4')");
+  if (h.fortran_order) bad(p, "fortran_order True is not supported: a saved volume is C order (x fastest)");
+  if (h.shape.size() != 4 || h.shape[3] != 2)
+    bad(p, "shape " + shape_text(h.shape) + " is not (nz, ny, nx, 2)");
+  for (int a = 0; a < 3; ++a)
+    if (h.shape[a] <= 0) bad(p, "shape " + shape_text(h.shape) + " has a non-positive dimension");
+  for (int a = 0; a < 3; ++a)
+    if (h.shape[a] > std::numeric_limits<int>::max())
+      bad(p, "shape " + shape_text(h.shape) + " has a dimension too large to index");
+  NpyLayout out;
+  out.nz = h.shape[0], out.ny = h.shape[1], out.nx = h.shape[2];
+  // Size in bytes without overflow: each factor < 2^31, so check step by step.
+  constexpr std::uint64_t kMax = std::numeric_limits<std::uint64_t>::max();
+  std::uint64_t voxels = out.nx;
+  if (out.ny > kMax / voxels) bad(p, "shape " + shape_text(h.shape) + " overflows");
+  voxels *= out.ny;
+  if (out.nz > kMax / voxels) bad(p, "shape " + shape_text(h.shape) + " overflows");
+  voxels *= out.nz;
+  if (voxels > kMax / sizeof(Voxel) || voxels > std::numeric_limits<std::size_t>::max() / sizeof(Voxel))
+    bad(p, "shape " + shape_text(h.shape) + " overflows");
+  const std::uint64_t bytes = voxels * sizeof(Voxel);
+  const std::size_t budget = limits.max_volume_bytes ? limits.max_volume_bytes : default_limits().max_volume_bytes;
+  if (bytes > budget)
+    throw Error(ErrorKind::limit_exceeded,
+                p.string() + ": the volume " + shape_text(h.shape) + " needs " + std::to_string(bytes) +
+                    " bytes, over the memory budget of " + std::to_string(budget) + " bytes; raise --max-memory");
+  out.data_start = prefix + header_len;
+  if (file_size - out.data_start != bytes)
+    bad(p, std::string(file_size - out.data_start < bytes ? "truncated" : "trailing bytes") + ": shape " +
+               shape_text(h.shape) + " needs " + std::to_string(bytes) + " data bytes but the file holds " +
+               std::to_string(file_size - out.data_start));
+  out.data_bytes = bytes;
+  return out;
+}
+
+TsdfVolume make_volume(const NpyLayout& L, const Sidecar& side) {
+  VolumeGeometry g;
+  g.nx = int(L.nx);
+  g.ny = int(L.ny);
+  g.nz = int(L.nz);
+  g.origin_m = side.origin_m;
+  g.voxel_size_m = side.voxel_size_m;
+  return TsdfVolume(g);
+}
+
+/// Restores the block maps from the sidecar (after validate_voxels marked every block touched).
+void apply_block_maps(TsdfVolume& vol, const Sidecar& side, const fs::path& sidecar) {
+  if (!side.touched_hex.empty()) hex_to_blocks(side.touched_hex, vol.touched_blocks(), sidecar, "touched_blocks_hex");
+  if (!side.free_hex.empty()) hex_to_blocks(side.free_hex, vol.free_blocks(), sidecar, "free_blocks_hex");
+}
+
+/// Every voxel must hold a finite tsdf and a finite, non-negative weight.
+void validate_voxels(TsdfVolume& vol, const NpyLayout& L, const fs::path& p) {
+  const Voxel* v = vol.data();
+  const std::uint64_t nx = L.nx, ny = L.ny;
+  for (std::size_t i = 0; i < vol.size(); ++i) {
+    const bool tsdf_ok = std::isfinite(v[i].tsdf);
+    const bool weight_ok = std::isfinite(v[i].weight) && v[i].weight >= 0.0f;
+    if (!tsdf_ok || !weight_ok) {
+      const std::size_t x = i % nx, y = (i / nx) % ny, z = i / (nx * ny);
+      bad(p, std::string(!tsdf_ok ? "tsdf is not finite" : "weight is negative or not finite") + " at voxel (x " +
+                 std::to_string(x) + ", y " + std::to_string(y) + ", z " + std::to_string(z) + ")");
+    }
+  }
+  vol.mark_all_touched();
 }
 
 }  // namespace
@@ -249,7 +406,9 @@ void save_volume(const fs::path& npy_path, const TsdfVolume& volume) {
 
   nlohmann::json side = {{"origin_m", {g.origin_m.x, g.origin_m.y, g.origin_m.z}},
                          {"voxel_size_m", g.voxel_size_m},
-                         {"format", kSidecarFormat}};
+                         {"format", kSidecarFormat},
+                         {"touched_blocks_hex", blocks_to_hex(volume.touched_blocks())},
+                         {"free_blocks_hex", blocks_to_hex(volume.free_blocks())}};
   {
     io::AtomicFile f(npy_path);
     f.write(header);
@@ -269,86 +428,38 @@ TsdfVolume load_volume(const fs::path& npy_path, const Limits& limits) {
   std::ifstream in(p, std::ios::binary);
   if (!in) bad(p, "cannot open for reading");
 
-  // Magic, version and header length.
-  char pre[12] = {};
-  if (file_size < 10 || !in.read(pre, 10)) bad(p, "too short for a .npy file");
-  if (std::memcmp(pre, kMagic, 6) != 0) bad(p, "not a .npy file (bad magic; expected \\x93NUMPY)");
-  const int major = (unsigned char)pre[6], minor = (unsigned char)pre[7];
-  std::uint64_t header_len = 0, prefix = 0;
-  if (major == 1) {
-    header_len = (unsigned char)pre[8] | (std::uint64_t((unsigned char)pre[9]) << 8);
-    prefix = 10;
-  } else if (major == 2 || major == 3) {
-    if (file_size < 12 || !in.read(pre + 10, 2)) bad(p, "too short for a .npy version 2/3 header");
-    header_len = std::uint64_t((unsigned char)pre[8]) | std::uint64_t((unsigned char)pre[9]) << 8 |
-                 std::uint64_t((unsigned char)pre[10]) << 16 | std::uint64_t((unsigned char)pre[11]) << 24;
-    prefix = 12;
-  } else {
-    bad(p, "unsupported .npy version " + std::to_string(major) + "." + std::to_string(minor));
-  }
-  if (minor != 0) bad(p, "unsupported .npy version " + std::to_string(major) + "." + std::to_string(minor));
-  if (header_len > (std::uint64_t(1) << 20)) bad(p, "bad .npy header: length " + std::to_string(header_len) + " is absurd");
-  if (prefix + header_len > file_size) bad(p, "truncated: the file ends inside the .npy header");
-  std::string dict(header_len, '\0');
-  if (!in.read(dict.data(), std::streamsize(header_len))) bad(p, "truncated: the file ends inside the .npy header");
-  if (dict.find('\0') != std::string::npos) bad(p, "bad .npy header: contains a NUL byte");
-
-  NpyHeader h = DictParser(dict, p).parse();
-  if (h.descr != "<f4")
-    bad(p, "dtype '" + h.descr.substr(0, 20) + "' is not supported: a saved volume is little-endian float32 ('<f4')");
-  if (h.fortran_order) bad(p, "fortran_order True is not supported: a saved volume is C order (x fastest)");
-  if (h.shape.size() != 4 || h.shape[3] != 2)
-    bad(p, "shape " + shape_text(h.shape) + " is not (nz, ny, nx, 2)");
-  for (int a = 0; a < 3; ++a)
-    if (h.shape[a] <= 0) bad(p, "shape " + shape_text(h.shape) + " has a non-positive dimension");
-  for (int a = 0; a < 3; ++a)
-    if (h.shape[a] > std::numeric_limits<int>::max())
-      bad(p, "shape " + shape_text(h.shape) + " has a dimension too large to index");
-  const std::uint64_t nz = h.shape[0], ny = h.shape[1], nx = h.shape[2];
-  // Size in bytes without overflow: each factor < 2^31, so check step by step.
-  constexpr std::uint64_t kMax = std::numeric_limits<std::uint64_t>::max();
-  std::uint64_t voxels = nx;
-  if (ny > kMax / voxels) bad(p, "shape " + shape_text(h.shape) + " overflows");
-  voxels *= ny;
-  if (nz > kMax / voxels) bad(p, "shape " + shape_text(h.shape) + " overflows");
-  voxels *= nz;
-  if (voxels > kMax / sizeof(Voxel) || voxels > std::numeric_limits<std::size_t>::max() / sizeof(Voxel))
-    bad(p, "shape " + shape_text(h.shape) + " overflows");
-  const std::uint64_t bytes = voxels * sizeof(Voxel);
-  const std::size_t budget = limits.max_volume_bytes ? limits.max_volume_bytes : default_limits().max_volume_bytes;
-  if (bytes > budget)
-    throw Error(ErrorKind::limit_exceeded,
-                p.string() + ": the volume " + shape_text(h.shape) + " needs " + std::to_string(bytes) +
-                    " bytes, over the memory budget of " + std::to_string(budget) + " bytes; raise --max-memory");
-  const std::uint64_t data_start = prefix + header_len;
-  if (file_size - data_start != bytes)
-    bad(p, std::string(file_size - data_start < bytes ? "truncated" : "trailing bytes") + ": shape " +
-               shape_text(h.shape) + " needs " + std::to_string(bytes) + " data bytes but the file holds " +
-               std::to_string(file_size - data_start));
-
+  // The header (bounded), then the data, whose size the header fixed and the limits allowed.
+  std::string head(std::size_t(std::min<std::uintmax_t>(file_size, kMaxNpyPrefix)), '\0');
+  if (!in.read(head.data(), std::streamsize(head.size()))) bad(p, "read failed (truncated?)");
+  const NpyLayout L = parse_npy_header(head, file_size, p, limits);
   const Sidecar side = read_sidecar(p, limits);
-
-  VolumeGeometry g;
-  g.nx = int(nx);
-  g.ny = int(ny);
-  g.nz = int(nz);
-  g.origin_m = side.origin_m;
-  g.voxel_size_m = side.voxel_size_m;
-  TsdfVolume vol(g);
-  if (!in.read(reinterpret_cast<char*>(vol.data()), std::streamsize(bytes))) bad(p, "read failed (truncated?)");
-
-  const Voxel* v = vol.data();
-  for (std::size_t i = 0; i < vol.size(); ++i) {
-    const bool tsdf_ok = std::isfinite(v[i].tsdf);
-    const bool weight_ok = std::isfinite(v[i].weight) && v[i].weight >= 0.0f;
-    if (!tsdf_ok || !weight_ok) {
-      const std::size_t x = i % nx, y = (i / nx) % ny, z = i / (nx * ny);
-      bad(p, std::string(!tsdf_ok ? "tsdf is not finite" : "weight is negative or not finite") + " at voxel (x " +
-                 std::to_string(x) + ", y " + std::to_string(y) + ", z " + std::to_string(z) + ")");
-    }
-  }
-  vol.mark_all_touched();
+  TsdfVolume vol = make_volume(L, side);
+  in.clear();
+  in.seekg(std::streamoff(L.data_start));
+  if (!in.read(reinterpret_cast<char*>(vol.data()), std::streamsize(L.data_bytes))) bad(p, "read failed (truncated?)");
+  validate_voxels(vol, L, p);
+  apply_block_maps(vol, side, sidecar_path(p));
   return vol;
 }
+
+namespace volume_detail {
+
+TsdfVolume decode_volume(std::string_view npy, std::string_view sidecar_json, const fs::path& npy_path,
+                         const Limits& limits) {
+  const NpyLayout L = parse_npy_header(npy.substr(0, kMaxNpyPrefix), npy.size(), npy_path, limits);
+  const fs::path sp = sidecar_path(npy_path);
+  if (sidecar_json.size() > max_sidecar_bytes(limits))
+    throw Error(ErrorKind::limit_exceeded, sp.string() + ": file is " + std::to_string(sidecar_json.size()) +
+                                               " bytes, over the limit of " +
+                                               std::to_string(max_sidecar_bytes(limits)) + " bytes for this kind of file");
+  const Sidecar side = parse_sidecar(sidecar_json, sp, limits);
+  TsdfVolume vol = make_volume(L, side);
+  std::memcpy(vol.data(), npy.data() + L.data_start, L.data_bytes);
+  validate_voxels(vol, L, npy_path);
+  apply_block_maps(vol, side, sp);
+  return vol;
+}
+
+}  // namespace volume_detail
 
 }  // namespace scanforge

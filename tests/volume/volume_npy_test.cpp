@@ -125,8 +125,36 @@ TEST(VolumeNpy, RoundTripIsExact) {
   EXPECT_EQ(a.origin_m.z, b.origin_m.z);
   ASSERT_EQ(back.size(), v.size());
   EXPECT_EQ(std::memcmp(back.data(), v.data(), v.size() * sizeof(Voxel)), 0);
-  ASSERT_EQ(back.touched_blocks().size(), a.block_count());
-  for (auto t : back.touched_blocks()) EXPECT_NE(t, 0);
+  // The block maps travel in the sidecar.
+  EXPECT_EQ(back.touched_blocks(), v.touched_blocks());
+  EXPECT_EQ(back.free_blocks(), v.free_blocks());
+}
+
+TEST(VolumeNpy, BlockMapsRoundTripAndDefaultToAllTouched) {
+  sftest::TempDir dir("sf-npy");
+  TsdfVolume v = make_volume(20, 17, 9);
+  for (std::size_t b = 0; b < v.touched_blocks().size(); ++b) {
+    v.touched_blocks()[b] = (b % 3) == 0;
+    v.free_blocks()[b] = (b % 5) == 1;
+  }
+  fs::path p = dir / "maps.npy";
+  save_volume(p, v);
+  TsdfVolume back = load_volume(p);
+  EXPECT_EQ(back.touched_blocks(), v.touched_blocks());
+  EXPECT_EQ(back.free_blocks(), v.free_blocks());
+  // A sidecar without the maps (written by another tool): every block touched, none free.
+  std::ofstream(dir / "maps.json") << "{\"origin_m\": [0, 0, 0], \"voxel_size_m\": 0.01}";
+  TsdfVolume plain = load_volume(p);
+  for (auto t : plain.touched_blocks()) EXPECT_NE(t, 0);
+  for (auto f : plain.free_blocks()) EXPECT_EQ(f, 0);
+  // A malformed map is a clear error naming the sidecar.
+  std::ofstream(dir / "maps.json") << "{\"origin_m\": [0, 0, 0], \"voxel_size_m\": 0.01, \"free_blocks_hex\": \"zz\"}";
+  try {
+    load_volume(p);
+    FAIL() << "expected an error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("maps.json"), std::string::npos) << e.what();
+  }
 }
 
 TEST(VolumeNpy, FileLayoutMatchesNumPy) {
