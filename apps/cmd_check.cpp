@@ -1,6 +1,7 @@
 // scanforge check MESH: the project's own printability validator. Exit 0 only when printable.
 #include <cstdio>
 
+#include "apps/cli_limits.hpp"
 #include "apps/commands.hpp"
 #include "scanforge/mesh.hpp"
 
@@ -10,6 +11,7 @@ namespace {
 struct Args {
   std::string mesh;
   bool json = false;
+  LimitCliOptions limits;
 };
 
 void register_fn(CLI::App& app) {
@@ -17,8 +19,11 @@ void register_fn(CLI::App& app) {
   CLI::App* sub = app.add_subcommand("check", "Check that a mesh (STL, OBJ, PLY, OFF) is closed, manifold and printable");
   sub->add_option("MESH", a->mesh, "Mesh file")->required();
   sub->add_flag("--json", a->json, "Print the report as JSON");
+  a->limits.add_to(sub, false, true);
   add_command(sub, [a]() -> int {
-    Mesh m = read_mesh(a->mesh);
+    Limits limits = default_limits();
+    a->limits.apply(limits);
+    Mesh m = read_mesh(a->mesh, limits);
     MeshCheckReport r = check_mesh(m);
     if (a->json) {
       std::printf("%s\n", to_json(r).c_str());

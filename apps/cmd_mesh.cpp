@@ -1,6 +1,7 @@
 // scanforge mesh V.npy -o OUT: re-extracts a saved TSDF volume with other settings.
 #include <cstdio>
 
+#include "apps/cli_limits.hpp"
 #include "apps/cli_util.hpp"
 #include "apps/commands.hpp"
 #include "scanforge/error.hpp"
@@ -13,6 +14,7 @@ struct Args {
   std::string volume, output, up = "y", max_memory;
   bool world_frame = false;
   ExtractCliOptions ex;
+  LimitCliOptions limits;
 };
 
 Vec3d parse_up(const std::string& s) {
@@ -34,6 +36,7 @@ void register_fn(CLI::App& app) {
   sub->add_option("--max-memory", a->max_memory, "Largest volume to load, e.g. 4G");
   sub->add_flag("--world-frame", a->world_frame, "Write metres in the world frame (no printer frame)");
   a->ex.add_to(sub);
+  a->limits.add_to(sub, true, false);  // the sidecar is JSON: --max-json-depth, --max-text-bytes
   add_command(sub, [a]() -> int {
     check_output_target(a->output, "-o");
     RemeshOptions o;
@@ -44,6 +47,7 @@ void register_fn(CLI::App& app) {
     a->ex.apply(o.finish.extraction);
     o.finish.device = parse_device(a->ex.device);
     set_cpu_threads(a->ex.threads);
+    a->limits.apply(o.limits);
     if (!a->max_memory.empty()) o.limits.max_volume_bytes = parse_bytes(a->max_memory);
     FinishReport r = remesh(o);
     const auto& e = r.extraction;

@@ -2,6 +2,8 @@
 # ScanForge set-up for a fresh Debian 12 machine (run as root, or with sudo available).
 #   scripts/setup.sh deps      install the build dependencies that are missing
 #   scripts/setup.sh checkers  install the independent mesh checkers used by the tests
+#   scripts/setup.sh sanitizers  install clang and its runtimes (libFuzzer, ASan, UBSan) for
+#                                scripts/fuzz.sh; g++'s own ASan/UBSan/TSan come with g++
 #   scripts/setup.sh build     configure and build into build/ (Release)
 # Every package comes from Debian's own archive; nothing is downloaded at build or run time.
 set -euo pipefail
@@ -10,6 +12,7 @@ cd "$(dirname "$0")/.."
 BUILD_PKGS=(cmake ninja-build g++ pkg-config libpng-dev libopenexr-dev nlohmann-json3-dev libcli11-dev
             libfmt-dev libtbb-dev libgtest-dev)
 CHECKER_PKGS=(admesh prusa-slicer meshlab xvfb xauth f3d)
+SANITIZER_PKGS=(clang libclang-rt-dev libasan8 libubsan1 libtsan2 util-linux)
 
 SUDO=""
 if [ "$(id -u)" != 0 ]; then SUDO="sudo"; fi
@@ -36,7 +39,8 @@ for step in "$@"; do
   case "$step" in
     deps) install_missing "${BUILD_PKGS[@]}" ;;
     checkers) install_missing "${CHECKER_PKGS[@]}" ;;
+    sanitizers) install_missing "${SANITIZER_PKGS[@]}" ;;
     build) build ;;
-    *) echo "setup: unknown step $step (deps, checkers, build)" >&2; exit 2 ;;
+    *) echo "setup: unknown step $step (deps, checkers, sanitizers, build)" >&2; exit 2 ;;
   esac
 done

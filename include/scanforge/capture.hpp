@@ -6,6 +6,8 @@
 ///   "record3d"  Record3D EXR+JPG export (depth/N.exr metres, metadata.json)
 ///   "7scenes"   7-Scenes / 3DMatch frame folders (frame-NNNNNN.depth.png, .pose.txt,
 ///               camera-intrinsics.txt), frames directly in the folder or in seq-*/ subfolders
+///   "redwood"   Redwood / Open3D RGB-D folders (depth/*.png mm, trajectory.log, optional
+///               camera JSON with "intrinsic_matrix"; PrimeSense defaults otherwise)
 /// All poses are returned camera-to-world with CV camera axes. Frames whose pose cannot be
 /// used are skipped and counted by reason; they are never returned by next().
 #include <filesystem>
@@ -29,7 +31,7 @@ enum class SkipReason {
 const char* to_string(SkipReason r);
 
 struct CaptureInfo {
-  std::string layout;                 ///< "stray", "record3d" or "7scenes"
+  std::string layout;                 ///< "stray", "record3d", "7scenes" or "redwood"
   std::filesystem::path root;
   std::size_t frames_listed = 0;      ///< depth frames found
   std::size_t frames_usable = 0;      ///< frames next() will return

@@ -246,12 +246,15 @@ std::unique_ptr<CaptureSource> open_capture(const std::filesystem::path& folder,
     d = open_stray(folder, limits);
   } else if (s.frames_7s || s.markers_7s) {
     d = open_7scenes(folder, limits);
+  } else if (auto log = s.depth_png ? find_redwood_log(folder) : std::nullopt) {
+    d = open_redwood(folder, *log, limits);
   } else if (!s.depth_png && !s.depth_npy && has_colour_files(folder)) {
     throw_no_depth(folder);
   } else {
     throw Error(ErrorKind::invalid_input,
                 folder.string() + ": unknown capture layout: expected Stray Scanner (depth/ + odometry.csv), "
-                                  "Record3D (depth/*.exr + metadata.json) or 7-Scenes/3DMatch (frame-*.depth.png)");
+                                  "Record3D (depth/*.exr + metadata.json), 7-Scenes/3DMatch (frame-*.depth.png) or Redwood "
+                                  "(depth/*.png + trajectory.log)");
   }
   finalize(d, limits);
   return std::make_unique<FolderSource>(std::move(d), options);

@@ -54,6 +54,10 @@ struct CaptureData {
 CaptureData open_stray(const fs::path& folder, const Limits& limits);
 CaptureData open_record3d(const fs::path& folder, const Limits& limits);
 CaptureData open_7scenes(const fs::path& folder, const Limits& limits);
+/// Redwood / Open3D folders (depth/*.png + a .log trajectory): the trajectory file to use, if
+/// the folder has one (trajectory.log, else the only .log that is not odometry.log).
+std::optional<fs::path> find_redwood_log(const fs::path& folder);
+CaptureData open_redwood(const fs::path& folder, const fs::path& log_path, const Limits& limits);
 
 // ---- poses ----
 struct PoseResult {
@@ -88,6 +92,43 @@ std::string_view trim(std::string_view s);
 bool parse_double(std::string_view token, double& out);
 /// Splits on `sep` (',' for CSV); when sep == ' ' splits on any run of blanks/tabs.
 std::vector<std::string_view> split_fields(std::string_view line, char sep);
+
+// ---- from-memory parsers (the layouts call them on read_text's result; also the fuzzing
+// entry points). `path` only names the file in messages. ----
+struct OdometryRow {
+  std::size_t line = 0;
+  double timestamp_s = std::numeric_limits<double>::quiet_NaN();
+  std::optional<long long> frame;
+  double x = 0, y = 0, z = 0, qx = 0, qy = 0, qz = 0, qw = 1;
+};
+/// Stray odometry.csv (with or without a header); at most limits.max_frames rows.
+std::vector<OdometryRow> parse_odometry_text(std::string_view text, const fs::path& path, const Limits& limits);
+/// Stray camera_matrix.csv: a 3x3 pinhole K.
+Mat3d parse_camera_matrix_text(std::string_view text, const fs::path& path);
+/// Exactly `count` whitespace-separated numbers (7-Scenes pose.txt: 16, camera-intrinsics.txt: 9).
+std::vector<double> parse_numbers_text(std::string_view text, const fs::path& path, std::size_t count,
+                                       const char* what);
+/// 7-Scenes camera-intrinsics.txt.
+CameraIntrinsics parse_intrinsics_text(std::string_view text, const fs::path& path);
+/// Record3D metadata.json applied to the listed depth files: sets d's source size, metadata
+/// depth size and one ListedFrame per depth file (pose, intrinsics, timestamp, skip).
+void apply_record3d_metadata(std::string_view text, const fs::path& meta_path, const std::vector<NumberedFile>& depth,
+                             const Limits& limits, CaptureData& d);
+
+/// Redwood .log trajectory: per entry a line "i j n" then a 4x4 c2w matrix (CV axes).
+struct RedwoodPose {
+  long long id = 0;            ///< first number of the "i j n" line: the frame id
+  std::size_t line = 0;        ///< line of the "i j n" header
+  Rigid3d T_world_camera;
+  std::optional<SkipReason> bad;
+};
+std::vector<RedwoodPose> parse_redwood_log_text(std::string_view text, const fs::path& path, const Limits& limits);
+/// Open3D camera JSON: "intrinsic_matrix" (column-major), optional "width"/"height" (0 = absent).
+struct RedwoodIntrinsics {
+  CameraIntrinsics K;
+  int width = 0, height = 0;
+};
+RedwoodIntrinsics parse_redwood_intrinsics_text(std::string_view text, const fs::path& path, const Limits& limits);
 
 /// Message prefix "PATH:LINE: ".
 std::string at_line(const fs::path& path, std::size_t line);

@@ -14,19 +14,20 @@
 #include <nlohmann/json.hpp>
 
 #include "capture/capture_internal.hpp"
+#include "capture/json_limited.hpp"
+#include "io/file_io.hpp"
 
 namespace scanforge::capture_detail {
-namespace {
 using nlohmann::json;
 
-json parse_json_limited(const std::string& text, const fs::path& path, const Limits& limits) {
+json parse_json_limited(std::string_view text, const fs::path& path, const Limits& limits) {
   int depth = 0;
   json::parser_callback_t cb = [&](int, json::parse_event_t event, json&) {
     if (event == json::parse_event_t::object_start || event == json::parse_event_t::array_start) {
       if (++depth > limits.max_json_depth)
         throw Error(ErrorKind::limit_exceeded, path.string() + ": JSON nesting deeper than " +
                                                    std::to_string(limits.max_json_depth) +
-                                                   " levels, over the limit max_json_depth (Limits::max_json_depth)");
+                                                   " levels, over the limit max_json_depth (Limits::max_json_depth; raise it with --max-json-depth)");
     } else if (event == json::parse_event_t::object_end || event == json::parse_event_t::array_end) {
       --depth;
     }
@@ -35,9 +36,11 @@ json parse_json_limited(const std::string& text, const fs::path& path, const Lim
   try {
     return json::parse(text, cb);
   } catch (const json::exception& e) {
-    throw Error(ErrorKind::invalid_input, path.string() + ": invalid JSON: " + e.what());
+    throw Error(ErrorKind::invalid_input, path.string() + ": invalid JSON: " + io::printable(e.what(), 200));
   }
 }
+
+namespace {
 
 [[noreturn]] void type_error(const fs::path& path, const std::string& key, const std::string& expected) {
   throw Error(ErrorKind::invalid_input, path.string() + ": key \"" + key + "\" must be " + expected);
@@ -74,8 +77,14 @@ CaptureData open_record3d(const fs::path& folder, const Limits& limits) {
   if (depth.empty()) throw_no_depth(folder);
 
   const fs::path meta_path = folder / "metadata.json";
+  apply_record3d_metadata(read_text(meta_path, limits), meta_path, depth, limits, d);
+  return d;
+}
+
+void apply_record3d_metadata(std::string_view text, const fs::path& meta_path, const std::vector<NumberedFile>& depth,
+                             const Limits& limits, CaptureData& d) {
   d.metadata_path = meta_path;
-  const json meta = parse_json_limited(read_text(meta_path, limits), meta_path, limits);
+  const json meta = parse_json_limited(text, meta_path, limits);
   if (!meta.is_object())
     throw Error(ErrorKind::invalid_input, meta_path.string() + ": expected a JSON object at the top level");
   for (const char* key : {"K", "w", "h", "poses"})
@@ -163,7 +172,6 @@ CaptureData open_record3d(const fs::path& folder, const Limits& limits) {
     }
     d.frames.push_back(std::move(f));
   }
-  return d;
 }
 
 }  // namespace scanforge::capture_detail

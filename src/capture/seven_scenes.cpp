@@ -8,14 +8,12 @@
 #include <cmath>
 
 #include "capture/capture_internal.hpp"
+#include "io/file_io.hpp"
 
 namespace scanforge::capture_detail {
-namespace {
-
 /// Exactly `max_count` whitespace-separated numbers; errors name the line.
-std::vector<double> parse_numbers(const fs::path& path, const Limits& limits, std::size_t max_count,
-                                  const char* what) {
-  const std::string text = read_text(path, limits);
+std::vector<double> parse_numbers_text(std::string_view text, const fs::path& path, std::size_t max_count,
+                                       const char* what) {
   const auto lines = split_lines(text);
   std::vector<double> values;
   for (std::size_t li = 0; li < lines.size(); ++li) {
@@ -23,7 +21,7 @@ std::vector<double> parse_numbers(const fs::path& path, const Limits& limits, st
       double v = 0;
       if (!parse_double(tok, v))
         throw Error(ErrorKind::invalid_input,
-                    at_line(path, li + 1) + "cannot parse \"" + std::string(tok) + "\" as a number (" + what + ")");
+                    at_line(path, li + 1) + "cannot parse \"" + io::printable(tok) + "\" as a number (" + what + ")");
       if (values.size() == max_count)
         throw Error(ErrorKind::invalid_input, at_line(path, li + 1) + "more than " + std::to_string(max_count) +
                                                   " numbers: expected " + what);
@@ -36,8 +34,8 @@ std::vector<double> parse_numbers(const fs::path& path, const Limits& limits, st
   return values;
 }
 
-CameraIntrinsics parse_intrinsics(const fs::path& path, const Limits& limits) {
-  auto v = parse_numbers(path, limits, 9, "a 3x3 intrinsics matrix");
+CameraIntrinsics parse_intrinsics_text(std::string_view text, const fs::path& path) {
+  auto v = parse_numbers_text(text, path, 9, "a 3x3 intrinsics matrix");
   for (double x : v)
     if (!std::isfinite(x))
       throw Error(ErrorKind::invalid_input, path.string() + ": intrinsics matrix has a non-finite value");
@@ -53,6 +51,10 @@ CameraIntrinsics parse_intrinsics(const fs::path& path, const Limits& limits) {
   return K;
 }
 
+namespace {
+CameraIntrinsics parse_intrinsics(const fs::path& path, const Limits& limits) {
+  return parse_intrinsics_text(read_text(path, limits), path);
+}
 }  // namespace
 
 CaptureData open_7scenes(const fs::path& folder, const Limits& limits) {
@@ -106,7 +108,7 @@ CaptureData open_7scenes(const fs::path& folder, const Limits& limits) {
       if (!fs::exists(pose_path, ec)) {
         f.skip = SkipReason::missing_pose;
       } else {
-        auto m = parse_numbers(pose_path, limits, 16, "a 4x4 camera-to-world matrix");
+        auto m = parse_numbers_text(read_text(pose_path, limits), pose_path, 16, "a 4x4 camera-to-world matrix");
         PoseResult p = pose_from_matrix(m.data());
         f.T_world_camera = p.T;
         f.skip = p.bad;

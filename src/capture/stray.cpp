@@ -19,16 +19,10 @@
 #include <map>
 
 #include "capture/capture_internal.hpp"
+#include "io/file_io.hpp"
 
 namespace scanforge::capture_detail {
 namespace {
-
-struct OdometryRow {
-  std::size_t line = 0;
-  double timestamp_s = std::numeric_limits<double>::quiet_NaN();
-  std::optional<long long> frame;
-  double x = 0, y = 0, z = 0, qx = 0, qy = 0, qz = 0, qw = 1;
-};
 
 std::string lower(std::string_view s) {
   std::string out(s);
@@ -36,8 +30,9 @@ std::string lower(std::string_view s) {
   return out;
 }
 
-std::vector<OdometryRow> parse_odometry(const fs::path& path, const Limits& limits) {
-  const std::string text = read_text(path, limits);
+}  // namespace
+
+std::vector<OdometryRow> parse_odometry_text(std::string_view text, const fs::path& path, const Limits& limits) {
   const auto lines = split_lines(text);
   std::size_t first = 0;
   while (first < lines.size() && trim(lines[first]).empty()) ++first;
@@ -100,14 +95,14 @@ std::vector<OdometryRow> parse_odometry(const fs::path& path, const Limits& limi
     for (int k = 0; k < 9; ++k) {
       if (cols[k] < 0) continue;
       if (!parse_double(f[cols[k]], vals[k]))
-        throw Error(ErrorKind::invalid_input, at_line(path, li + 1) + "cannot parse \"" + std::string(f[cols[k]]) +
+        throw Error(ErrorKind::invalid_input, at_line(path, li + 1) + "cannot parse \"" + io::printable(f[cols[k]]) +
                                                   "\" as a number (column " + col_names[k] + ")");
     }
     if (c_ts >= 0) row.timestamp_s = vals[0];
     if (c_frame >= 0) {
       if (!(vals[1] >= 0) || vals[1] != std::floor(vals[1]) || vals[1] > 9e15)
         throw Error(ErrorKind::invalid_input, at_line(path, li + 1) + "frame number \"" +
-                                                  std::string(f[c_frame]) + "\" is not a non-negative integer");
+                                                  io::printable(f[c_frame]) + "\" is not a non-negative integer");
       row.frame = (long long)vals[1];
     }
     row.x = vals[2], row.y = vals[3], row.z = vals[4];
@@ -115,13 +110,12 @@ std::vector<OdometryRow> parse_odometry(const fs::path& path, const Limits& limi
     rows.push_back(row);
     if (rows.size() > limits.max_frames)
       throw Error(ErrorKind::limit_exceeded, path.string() + ": more than " + std::to_string(limits.max_frames) +
-                                                 " pose rows, over the limit max_frames (Limits::max_frames)");
+                                                 " pose rows, over the limit max_frames (Limits::max_frames; raise it with --max-frames)");
   }
   return rows;
 }
 
-Mat3d parse_camera_matrix(const fs::path& path, const Limits& limits) {
-  const std::string text = read_text(path, limits);
+Mat3d parse_camera_matrix_text(std::string_view text, const fs::path& path) {
   const auto lines = split_lines(text);
   Mat3d K;
   int row = 0;
@@ -137,7 +131,7 @@ Mat3d parse_camera_matrix(const fs::path& path, const Limits& limits) {
     for (int c = 0; c < 3; ++c)
       if (!parse_double(f[c], K.m[row][c]) || !std::isfinite(K.m[row][c]))
         throw Error(ErrorKind::invalid_input,
-                    at_line(path, li + 1) + "cannot parse \"" + std::string(f[c]) + "\" as a finite number");
+                    at_line(path, li + 1) + "cannot parse \"" + io::printable(f[c]) + "\" as a finite number");
     ++row;
   }
   if (row < 3)
@@ -150,6 +144,8 @@ Mat3d parse_camera_matrix(const fs::path& path, const Limits& limits) {
                 path.string() + ": not a pinhole intrinsics matrix: expected [fx 0 cx; 0 fy cy; 0 0 1] with fx, fy, cx, cy > 0");
   return K;
 }
+
+namespace {
 
 double round_to_16(double v) { return std::max(16.0, 16.0 * std::round(v / 16.0)); }
 
@@ -177,8 +173,9 @@ CaptureData open_stray(const fs::path& folder, const Limits& limits) {
   const fs::path conf_dir = folder / "confidence";
   const bool conf_dir_exists = fs::is_directory(conf_dir, ec);
 
-  const auto rows = parse_odometry(folder / "odometry.csv", limits);
-  const Mat3d K = parse_camera_matrix(folder / "camera_matrix.csv", limits);
+  const fs::path odometry_path = folder / "odometry.csv", camera_matrix_path = folder / "camera_matrix.csv";
+  const auto rows = parse_odometry_text(read_text(odometry_path, limits), odometry_path, limits);
+  const Mat3d K = parse_camera_matrix_text(read_text(camera_matrix_path, limits), camera_matrix_path);
 
   // RGB size K refers to: see the rule in the comment at the top of this file.
   const double cx = K.m[0][2], cy = K.m[1][2];

@@ -23,7 +23,7 @@ std::string read_text(const fs::path& path, const Limits& limits) {
     if (!ec && size > limits.max_text_bytes)
       throw Error(ErrorKind::limit_exceeded,
                   path.string() + ": file is " + std::to_string(size) + " bytes, over the limit max_text_bytes = " +
-                      std::to_string(limits.max_text_bytes) + " (Limits::max_text_bytes)");
+                      std::to_string(limits.max_text_bytes) + " (Limits::max_text_bytes; raise it with --max-text-bytes)");
   }
   return io::read_file(path, limits.max_text_bytes);
 }
@@ -121,7 +121,7 @@ std::vector<NumberedFile> list_numbered(const fs::path& dir, std::string_view pr
     if (already + out.size() > limits.max_frames)
       throw Error(ErrorKind::limit_exceeded,
                   root.string() + ": the capture lists more than " + std::to_string(limits.max_frames) +
-                      " frames, over the limit max_frames (Limits::max_frames)");
+                      " frames, over the limit max_frames (Limits::max_frames; raise it with --max-frames)");
   }
   std::sort(out.begin(), out.end(), [](const NumberedFile& a, const NumberedFile& b) {
     return a.id != b.id ? a.id < b.id : a.stem < b.stem;

@@ -110,6 +110,15 @@ void decode_raw(PngContext* c) {
   // Our own Limits decide the size; lift libpng's default 1e6 cap to the format maximum so
   // that an oversized header is reported as a limit, not as corruption.
   png_set_user_limits(png, 0x7fffffff, 0x7fffffff);
+  // Only IHDR and IDAT matter for a depth or confidence map. Every ancillary chunk is skipped
+  // unread (libpng would otherwise allocate what a chunk's length field claims: a 4 KB file
+  // whose eXIf chunk claims 1.6 GB made it allocate 1.6 GB), and no chunk buffer may exceed
+  // the file, which no honest chunk does.
+  png_set_keep_unknown_chunks(png, PNG_HANDLE_CHUNK_NEVER, nullptr, 0);
+  static const png_byte kAncillary[] =
+      "bKGD\0cHRM\0cICP\0eXIf\0gAMA\0hIST\0iCCP\0iTXt\0oFFs\0pCAL\0pHYs\0sBIT\0sCAL\0sPLT\0sRGB\0tEXt\0tIME\0tRNS\0zTXt";
+  png_set_keep_unknown_chunks(png, PNG_HANDLE_CHUNK_NEVER, kAncillary, int(sizeof(kAncillary) / 5));
+  png_set_chunk_malloc_max(png, c->size < 4096 ? 4096 : c->size);
   png_read_info(png, info);
 
   png_uint_32 w = 0, h = 0;
@@ -121,12 +130,12 @@ void decode_raw(PngContext* c) {
   if (std::uint64_t(w) > std::uint64_t(L.max_image_side) || std::uint64_t(h) > std::uint64_t(L.max_image_side)) {
     fail(c, ErrorKind::limit_exceeded,
          "image is " + std::to_string(w) + "x" + std::to_string(h) + " pixels, a side over the limit max_image_side = " +
-             std::to_string(L.max_image_side) + " (Limits::max_image_side)");
+             std::to_string(L.max_image_side) + " (Limits::max_image_side; raise it with --max-image-side)");
   } else if (std::uint64_t(w) * std::uint64_t(h) > std::uint64_t(L.max_image_pixels)) {
     fail(c, ErrorKind::limit_exceeded,
          "image is " + std::to_string(w) + "x" + std::to_string(h) + " = " +
              std::to_string(std::uint64_t(w) * h) + " pixels, over the limit max_image_pixels = " +
-             std::to_string(L.max_image_pixels) + " (Limits::max_image_pixels)");
+             std::to_string(L.max_image_pixels) + " (Limits::max_image_pixels; raise it with --max-image-pixels)");
   } else if (c->want == PngWant::gray16 && !(color_type == PNG_COLOR_TYPE_GRAY && bit_depth == 16)) {
     fail(c, ErrorKind::invalid_input,
          "expected a 16-bit single-channel (grayscale) PNG depth map in millimetres, but the file is " +
@@ -149,6 +158,16 @@ void decode_raw(PngContext* c) {
   if (rowbytes != expect_rowbytes) {
     png_destroy_read_struct(&png, &info, nullptr);
     fail(c, ErrorKind::internal, "unexpected PNG row size " + std::to_string(rowbytes));
+    return;
+  }
+  // The pixel buffer is sized from the header, so the header must be one the file can back:
+  // deflate expands at most 1032:1 and every row carries a filter byte, so a file too small to
+  // hold its own rows is refused before the buffer exists (a tiny file cannot cost gigabytes).
+  if ((std::uint64_t(rowbytes) + 1) * h > std::uint64_t(c->size) * 1032 + 65536) {
+    png_destroy_read_struct(&png, &info, nullptr);
+    fail(c, ErrorKind::invalid_input,
+         "corrupt or truncated PNG (the header claims " + std::to_string(w) + "x" + std::to_string(h) +
+             " pixels, which cannot be stored in a " + std::to_string(c->size) + "-byte file)");
     return;
   }
   try {

@@ -12,7 +12,10 @@
 #include <csignal>
 #include <cstring>
 #include <fstream>
+#include <mutex>
+#include <pthread.h>
 #include <random>
+#include <vector>
 
 #include "scanforge/error.hpp"
 
@@ -37,13 +40,104 @@ void unregister_tmp(char* p) {
   }
 }
 std::string errno_text(int e) { return std::strerror(e); }
+
+// The open OutputTransaction (if any): nesting depth and the files staged for it.
+struct Staged {
+  fs::path tmp, final;
+  char* registered;
+};
+std::mutex g_tx_mutex;
+int g_tx_depth = 0;
+bool g_tx_abandoned = false;
+std::vector<Staged> g_staged;
+
+void release(char* registered) {
+  if (!registered) return;
+  unregister_tmp(registered);
+  ::free(registered);
+}
+
+void discard_staged_locked() {
+  for (Staged& s : g_staged) {
+    ::unlink(s.tmp.c_str());
+    release(s.registered);
+  }
+  g_staged.clear();
+}
+
+/// Blocks SIGINT and SIGTERM for this thread while alive (the handlers run after).
+struct SignalsBlocked {
+  sigset_t old;
+  SignalsBlocked() {
+    sigset_t set;
+    sigemptyset(&set);
+    sigaddset(&set, SIGINT);
+    sigaddset(&set, SIGTERM);
+    pthread_sigmask(SIG_BLOCK, &set, &old);
+  }
+  ~SignalsBlocked() { pthread_sigmask(SIG_SETMASK, &old, nullptr); }
+};
 }  // namespace
+
+OutputTransaction::OutputTransaction() {
+  std::lock_guard<std::mutex> lock(g_tx_mutex);
+  if (g_tx_depth++ == 0) g_tx_abandoned = false;
+}
+
+OutputTransaction::~OutputTransaction() {
+  if (done_) return;
+  std::lock_guard<std::mutex> lock(g_tx_mutex);
+  g_tx_abandoned = true;
+  discard_staged_locked();
+  --g_tx_depth;
+}
+
+void OutputTransaction::commit() {
+  std::lock_guard<std::mutex> lock(g_tx_mutex);
+  done_ = true;
+  if (--g_tx_depth > 0) return;  // the outermost transaction renames
+  if (g_tx_abandoned) {
+    discard_staged_locked();
+    throw Error(ErrorKind::internal, "output transaction committed after a part of it was abandoned");
+  }
+  std::string failure;
+  {
+    SignalsBlocked blocked;
+    for (Staged& s : g_staged) {
+      if (failure.empty() && ::rename(s.tmp.c_str(), s.final.c_str()) != 0)
+        failure = s.final.string() + ": rename failed: " + errno_text(errno);
+      if (!failure.empty()) ::unlink(s.tmp.c_str());
+      release(s.registered);
+    }
+    g_staged.clear();
+  }
+  if (!failure.empty()) throw Error(ErrorKind::io, failure);
+}
 
 void remove_pending_temporaries() noexcept {
   for (auto& s : g_pending) {
     char* p = s.exchange(nullptr);
     if (p) ::unlink(p);
   }
+}
+
+std::string printable(std::string_view text, std::size_t max_chars) {
+  static const char* hex = "0123456789abcdef";
+  std::string out;
+  std::size_t shown = 0;
+  for (char ch : text) {
+    if (shown == max_chars) return out + "...";
+    const unsigned char c = static_cast<unsigned char>(ch);
+    if (c >= 0x20 && c < 0x7f) {
+      out += ch;
+    } else {
+      out += "\\x";
+      out += hex[c >> 4];
+      out += hex[c & 15];
+    }
+    ++shown;
+  }
+  return out;
 }
 
 std::string read_file(const fs::path& path, std::size_t max_bytes) {
@@ -85,20 +179,14 @@ AtomicFile::AtomicFile(const fs::path& path) : path_(path) {
                                      ": " + errno_text(errno));
   }
   if (fd_ < 0) throw Error(ErrorKind::io, path.string() + ": cannot create a temporary file");
-  char* p = ::strdup(tmp_.c_str());
-  register_tmp(p);
+  registered_ = ::strdup(tmp_.c_str());
+  if (registered_) register_tmp(registered_);
 }
 
 AtomicFile::~AtomicFile() {
   if (fd_ >= 0) ::close(fd_);
   if (!committed_) ::unlink(tmp_.c_str());
-  for (auto& s : g_pending) {
-    char* p = s.load();
-    if (p && tmp_ == p) {
-      unregister_tmp(p);
-      ::free(p);
-    }
-  }
+  release(registered_);  // null once an open transaction took it over
 }
 
 void AtomicFile::write(std::string_view bytes) {
@@ -129,6 +217,15 @@ void AtomicFile::commit() {
     throw Error(ErrorKind::io, path_.string() + ": close failed: " + errno_text(errno));
   }
   fd_ = -1;
+  {
+    std::lock_guard<std::mutex> lock(g_tx_mutex);
+    if (g_tx_depth > 0) {  // staged: the transaction renames it, or removes it
+      g_staged.push_back({tmp_, path_, registered_});
+      registered_ = nullptr;
+      committed_ = true;
+      return;
+    }
+  }
   if (::rename(tmp_.c_str(), path_.c_str()) != 0)
     throw Error(ErrorKind::io, path_.string() + ": rename failed: " + errno_text(errno));
   committed_ = true;

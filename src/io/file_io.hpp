@@ -33,7 +33,32 @@ class AtomicFile {
   std::filesystem::path path_, tmp_;
   int fd_ = -1;
   bool committed_ = false;
+  char* registered_ = nullptr;  // tmp_ in the signal handlers' registry
 };
+
+/// Makes several outputs one unit: while an OutputTransaction is alive (on any thread), each
+/// AtomicFile::commit() only stages its file (written, fsync'ed, closed, still a temporary);
+/// commit() then renames every staged file into place in one go with SIGINT and SIGTERM
+/// blocked, so that an interrupted or failed run replaces either all of its outputs or none
+/// (a saved volume's .npy never goes without its .json). Destroying it uncommitted removes the
+/// staged temporaries and leaves every existing file as it was. Nested transactions join the
+/// outermost one: only its commit() renames, and abandoning any level abandons them all.
+class OutputTransaction {
+ public:
+  OutputTransaction();
+  ~OutputTransaction();
+  OutputTransaction(const OutputTransaction&) = delete;
+  OutputTransaction& operator=(const OutputTransaction&) = delete;
+  void commit();
+
+ private:
+  bool done_ = false;
+};
+
+/// Text taken from a file, made safe to quote in a one-line error message: bytes outside
+/// printable ASCII (control characters such as newlines and terminal escapes, and bytes >= 0x80)
+/// become \xNN, and the result is cut to `max_chars` characters followed by "...".
+std::string printable(std::string_view text, std::size_t max_chars = 60);
 
 /// Removes every temporary file still registered (async-signal-safe: uses unlink only).
 void remove_pending_temporaries() noexcept;

@@ -31,8 +31,11 @@ Mesh decode_off(std::string_view bytes, const std::string& name, const Limits& l
 }
 [[noreturn]] inline void fail_limit(const std::string& name, const std::string& what, std::size_t limit,
                                     const char* limit_name) {
-  throw Error(ErrorKind::limit_exceeded, name + ": " + what + ", over the limit of " +
-                                             std::to_string(limit) + " (" + limit_name + ")");
+  std::string flag = limit_name;
+  for (char& c : flag)
+    if (c == '_') c = '-';
+  throw Error(ErrorKind::limit_exceeded, name + ": " + what + ", over the limit of " + std::to_string(limit) +
+                                             " (Limits::" + limit_name + "; raise it with --" + flag + ")");
 }
 
 inline bool is_space(char c) { return c == ' ' || c == '\t' || c == '\r' || c == '\v' || c == '\f'; }

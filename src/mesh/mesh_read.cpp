@@ -24,10 +24,7 @@ namespace scanforge {
 namespace meshio {
 namespace {
 
-std::string tok_str(std::string_view t) {
-  if (t.size() > 40) return std::string(t.substr(0, 40)) + "...";
-  return std::string(t);
-}
+std::string tok_str(std::string_view t) { return io::printable(t, 40); }
 
 inline std::uint32_t canonical_bits(float v) {
   if (v == 0.0f) v = 0.0f;
@@ -245,7 +242,8 @@ Mesh decode_obj(std::string_view bytes, const std::string& name, const Limits& l
         if (!parse_int(t, idx)) fail_line(name, ln, std::string(what) + " index '" + tok_str(t) + "' is not an integer");
         if (idx == 0) fail_line(name, ln, std::string(what) + " index 0 is invalid (OBJ counts from 1)");
         if (idx < 0) {
-          if (std::uint64_t(-idx) > count)
+          // 0 - unsigned: -idx itself overflows for the most negative long long.
+          if (std::uint64_t(0) - std::uint64_t(idx) > count)
             fail_line(name, ln, std::string(what) + " index " + std::to_string(idx) + " reaches before the first " +
                                     what + " (only " + std::to_string(count) + " so far)");
           return (long long)count + idx;
@@ -419,7 +417,16 @@ Mesh decode_mesh(std::string_view bytes, MeshFormat format, const std::string& n
 
 Mesh read_mesh(const std::filesystem::path& path, const Limits& limits) {
   MeshFormat format = mesh_format_from_path(path);
-  std::string bytes = io::read_file(path, meshio::max_mesh_file_bytes(limits));
+  const std::size_t max_bytes = meshio::max_mesh_file_bytes(limits);
+  std::error_code ec;
+  const auto size = std::filesystem::file_size(path, ec);
+  if (!ec && size > max_bytes)
+    throw Error(ErrorKind::limit_exceeded,
+                path.string() + ": file is " + std::to_string(size) + " bytes, more than a mesh within the limits (" +
+                    std::to_string(limits.max_mesh_vertices) + " vertices, " + std::to_string(limits.max_mesh_triangles) +
+                    " triangles) can need (Limits::max_mesh_vertices, max_mesh_triangles; raise them with "
+                    "--max-mesh-vertices and --max-mesh-triangles)");
+  std::string bytes = io::read_file(path, max_bytes);
   return meshio::decode_mesh(bytes, format, path.string(), limits);
 }
 

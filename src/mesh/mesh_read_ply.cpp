@@ -12,6 +12,7 @@
 #include <array>
 #include <vector>
 
+#include "io/file_io.hpp"
 #include "mesh/mesh_io_internal.hpp"
 
 namespace scanforge::meshio {
@@ -85,14 +86,14 @@ class BinarySource {
     p_ += ply_size(t);
   }
   [[noreturn]] void error(const std::string& what) const {
-    fail(name_, std::string(element_) + " " + std::to_string(index_) + ": " + what);
+    fail(name_, io::printable(element_, 40) + " " + std::to_string(index_) + ": " + what);
   }
   std::string_view rest() const { return {p_, std::size_t(end_ - p_)}; }
 
  private:
   void need(std::size_t n) {
     if (std::size_t(end_ - p_) < n)
-      fail(name_, "file ends inside " + std::string(element_) + " " + std::to_string(index_) + ": truncated");
+      fail(name_, "file ends inside " + io::printable(element_, 40) + " " + std::to_string(index_) + ": truncated");
   }
   template <class T>
   T get() {
@@ -122,13 +123,13 @@ class AsciiSource {
     std::string_view tok = token();
     if (ply_is_integer(t)) return double(integer_token(tok, t));
     float f;
-    if (!parse_float(tok, f)) error("value '" + std::string(tok.substr(0, 40)) + "' is not a number");
+    if (!parse_float(tok, f)) error("value '" + io::printable(tok, 40) + "' is not a number");
     return f;
   }
   long long integer(PlyType t) { return integer_token(token(), t); }
   void skip(PlyType) { token(); }
   [[noreturn]] void error(const std::string& what) const {
-    fail_line(name_, line_no_, std::string(element_) + " " + std::to_string(index_) + ": " + what);
+    fail_line(name_, line_no_, io::printable(element_, 40) + " " + std::to_string(index_) + ": " + what);
   }
   /// True when only whitespace is left.
   bool at_end() {
@@ -149,7 +150,7 @@ class AsciiSource {
     std::string_view tok, line;
     while (!next_token(rest_, tok)) {
       if (!lines_.next(line))
-        fail(name_, "file ends inside " + std::string(element_) + " " + std::to_string(index_) + ": truncated");
+        fail(name_, "file ends inside " + io::printable(element_, 40) + " " + std::to_string(index_) + ": truncated");
       rest_ = line;
       line_no_ = lines_.line();
     }
@@ -157,7 +158,7 @@ class AsciiSource {
   }
   long long integer_token(std::string_view tok, PlyType t) {
     long long v;
-    if (!parse_int(tok, v)) error("value '" + std::string(tok.substr(0, 40)) + "' is not an integer");
+    if (!parse_int(tok, v)) error("value '" + io::printable(tok, 40) + "' is not an integer");
     long long lo = 0, hi = 0;
     switch (t) {
       case PlyType::i8: lo = -128; hi = 127; break;
@@ -203,7 +204,7 @@ void read_body(Source& src, const std::vector<PlyElement>& elements, std::uint64
         const PlyProperty& p = el.props[k];
         if (p.is_list) {
           long long n = src.integer(p.count_type);
-          if (n < 0) src.error("list '" + p.name + "' has a negative length");
+          if (n < 0) src.error("list '" + io::printable(p.name, 40) + "' has a negative length");
           if (is_face && is_face_list(p)) {
             if (n < 3) src.error("face has " + std::to_string(n) + " vertices; a face needs at least 3");
             poly.clear();
@@ -277,8 +278,8 @@ Mesh decode_ply(std::string_view bytes, const std::string& name, const Limits& l
       if (f == "ascii") enc = Encoding::ascii;
       else if (f == "binary_little_endian") enc = Encoding::little;
       else if (f == "binary_big_endian") enc = Encoding::big;
-      else fail_line(name, ln, "unknown PLY format '" + std::string(f.substr(0, 40)) + "'");
-      if (version != "1.0") fail_line(name, ln, "unsupported PLY version '" + std::string(version.substr(0, 40)) + "'");
+      else fail_line(name, ln, "unknown PLY format '" + io::printable(f, 40) + "'");
+      if (version != "1.0") fail_line(name, ln, "unsupported PLY version '" + io::printable(version, 40) + "'");
       have_format = true;
       continue;
     }
@@ -289,10 +290,10 @@ Mesh decode_ply(std::string_view bytes, const std::string& name, const Limits& l
         fail_line(name, ln, "'element' needs a name and a count");
       el.name = std::string(en);
       if (!parse_uint64(count, el.count))
-        fail_line(name, ln, "element count '" + std::string(count.substr(0, 40)) + "' is not a non-negative integer");
+        fail_line(name, ln, "element count '" + io::printable(count, 40) + "' is not a non-negative integer");
       el.line = ln;
       for (const auto& e : elements)
-        if (e.name == el.name) fail_line(name, ln, "element '" + el.name + "' declared twice");
+        if (e.name == el.name) fail_line(name, ln, "element '" + io::printable(el.name, 40) + "' declared twice");
       elements.push_back(std::move(el));
       continue;
     }
@@ -307,10 +308,10 @@ Mesh decode_ply(std::string_view bytes, const std::string& name, const Limits& l
         if (!next_token(rest, ct) || !next_token(rest, it))
           fail_line(name, ln, "'property list' needs a count type and an item type");
         if (!ply_type_from_name(ct, p.count_type) || !ply_type_from_name(it, p.type))
-          fail_line(name, ln, "unknown PLY type in '" + std::string(line.substr(0, 80)) + "'");
+          fail_line(name, ln, "unknown PLY type in '" + io::printable(line, 80) + "'");
         if (!ply_is_integer(p.count_type)) fail_line(name, ln, "list count type must be an integer type");
       } else if (!ply_type_from_name(t1, p.type)) {
-        fail_line(name, ln, "unknown PLY type '" + std::string(t1.substr(0, 40)) + "'");
+        fail_line(name, ln, "unknown PLY type '" + io::printable(t1, 40) + "'");
       }
       std::string_view pn;
       if (!next_token(rest, pn)) fail_line(name, ln, "'property' needs a name");
@@ -320,7 +321,7 @@ Mesh decode_ply(std::string_view bytes, const std::string& name, const Limits& l
       elements.back().props.push_back(std::move(p));
       continue;
     }
-    fail_line(name, ln, "unknown PLY header line '" + std::string(trim_cr(line).substr(0, 60)) + "'");
+    fail_line(name, ln, "unknown PLY header line '" + io::printable(trim_cr(line), 60) + "'");
   }
   if (!have_end) fail(name, "PLY header has no 'end_header' line: truncated or not a PLY file");
   if (!have_format) fail(name, "PLY header has no 'format' line");
@@ -359,11 +360,18 @@ Mesh decode_ply(std::string_view bytes, const std::string& name, const Limits& l
         item += p.is_list ? ply_size(p.count_type) + (e.name == "face" && is_face_list(p) ? 3 * ply_size(p.type) : 0)
                           : ply_size(p.type);
     }
-    if (item == 0) continue;
+    // An element with items but no properties holds nothing, yet reading it would loop
+    // `count` times (up to 2^64: a 60-byte file that never finishes).
+    if (item == 0) {
+      if (e.count > 0)
+        fail_line(name, e.line, "element '" + io::printable(e.name, 40) + "' declares " + std::to_string(e.count) +
+                                    " items but no properties");
+      continue;
+    }
     // Ascii: the last item may lack its trailing separator.
     const std::uint64_t slack = enc == Encoding::ascii ? 1 : 0;
     if (e.count > (remaining + slack) / item || need + e.count * item > remaining + slack)
-      fail_line(name, e.line, "header declares " + std::to_string(e.count) + " " + e.name + " items, more than the " +
+      fail_line(name, e.line, "header declares " + std::to_string(e.count) + " " + io::printable(e.name, 40) + " items, more than the " +
                                   std::to_string(remaining) + " bytes after the header can hold (bad count or truncated file)");
     need += e.count * item;
   }

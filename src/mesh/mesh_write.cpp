@@ -21,7 +21,9 @@ using Sink = std::function<void(std::string_view)>;
 /// Buffers output and hands it to the sink in chunks.
 class ChunkWriter {
  public:
-  explicit ChunkWriter(const Sink& sink) : sink_(sink) { buf_.reserve(kChunk + 256); }
+  // Starts small and grows to kChunk: a 1 MB reservation per encode made small meshes cost a
+  // fresh mmap and page faults each time (it dominated the mesh fuzz targets).
+  explicit ChunkWriter(const Sink& sink) : sink_(sink) { buf_.reserve(4096); }
   ~ChunkWriter() = default;
   std::string& buf() { return buf_; }
   void maybe_flush() {

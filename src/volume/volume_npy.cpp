@@ -409,6 +409,8 @@ void save_volume(const fs::path& npy_path, const TsdfVolume& volume) {
                          {"format", kSidecarFormat},
                          {"touched_blocks_hex", blocks_to_hex(volume.touched_blocks())},
                          {"free_blocks_hex", blocks_to_hex(volume.free_blocks())}};
+  // One unit: an interrupted or failed save never leaves a new .npy beside an old .json.
+  io::OutputTransaction both;
   {
     io::AtomicFile f(npy_path);
     f.write(header);
@@ -416,6 +418,7 @@ void save_volume(const fs::path& npy_path, const TsdfVolume& volume) {
     f.commit();
   }
   io::write_file_atomic(sidecar_path(npy_path), side.dump(2) + "\n");
+  both.commit();
 }
 
 TsdfVolume load_volume(const fs::path& npy_path, const Limits& limits) {

@@ -21,13 +21,15 @@ TEST(OpenCapture, UnknownLayoutListsWhatIsSupported) {
   sftest::TempDir dir("sf-open");
   const std::string expected =
       ": unknown capture layout: expected Stray Scanner (depth/ + odometry.csv), Record3D (depth/*.exr + "
-      "metadata.json) or 7-Scenes/3DMatch (frame-*.depth.png)";
+      "metadata.json), 7-Scenes/3DMatch (frame-*.depth.png) or Redwood (depth/*.png + trajectory.log)";
   expect_error([&] { open_capture(dir.path()); }, ErrorKind::invalid_input, {dir.path().string() + expected});
-  // A Redwood-style folder (depth/*.png + color/ + trajectory.log) is not a supported layout.
+  // A Redwood folder (depth/*.png + color/ + trajectory.log) is read as one now; a trajectory
+  // cut inside its first entry is reported as such, naming the file and the line.
   sftest::write_bytes(dir / "depth/00000.png", sftest::png_u16(4, 3, std::vector<std::uint16_t>(12, 1000)));
   sftest::write_text(dir / "color/00000.jpg", "jpeg");
   sftest::write_text(dir / "trajectory.log", "0 0 1\n");
-  expect_error([&] { open_capture(dir.path()); }, ErrorKind::invalid_input, {dir.path().string() + expected});
+  expect_error([&] { open_capture(dir.path()); }, ErrorKind::invalid_input,
+               {(dir / "trajectory.log").string() + ": truncated", "line 1"});
 }
 
 TEST(OpenCapture, ColourWithoutDepthIsExplained) {
