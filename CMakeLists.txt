@@ -82,7 +82,7 @@ scanforge_module(extract DEPS sf_volume sf_mesh)
 scanforge_module(integrate DEPS sf_volume)
 scanforge_module(sim DEPS sf_mesh sf_image sf_io)
 scanforge_module(backend DIRS backend/cpu DEPS sf_integrate sf_extract sf_capture)
-scanforge_module(pipeline DEPS sf_backend sf_capture sf_sim)
+scanforge_module(pipeline DEPS sf_backend sf_capture sf_sim sf_refine)
 # The per-voxel math is shared with the CUDA backend: no contraction into FMA, so that both
 # round identically whatever -march a user builds with.
 foreach(t sf_integrate sf_extract)

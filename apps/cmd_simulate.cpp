@@ -1,6 +1,10 @@
 // scanforge simulate MESH -o CAPTURE_DIR: renders a simulated LiDAR orbit of a mesh.
+#include <cmath>
 #include <cstdio>
+#include <string>
+#include <vector>
 
+#include "apps/cli_limits.hpp"
 #include "apps/commands.hpp"
 #include "scanforge/error.hpp"
 #include "scanforge/mesh.hpp"
@@ -10,9 +14,13 @@ namespace scanforge::cli {
 namespace {
 
 struct Args {
-  std::string mesh, out;
+  std::string mesh, out, profile = "measured";
   SimulateOptions o;
+  std::vector<double> pitch;
+  std::vector<std::string> noise_params;
+  double duration_s = 0;
   bool no_table = false, quiet = false;
+  LimitCliOptions limits;
 };
 
 void register_fn(CLI::App& app) {
@@ -25,13 +33,53 @@ void register_fn(CLI::App& app) {
   sub->add_option("--seed", a->o.seed, "Random seed (deterministic output for a seed)")->capture_default_str();
   sub->add_option("--radius", a->o.orbit_radius_m, "Orbit radius in metres (0 = from the size)")->capture_default_str();
   sub->add_option("--noise", a->o.noise_scale, "Depth noise scale (0 = exact depth)")->capture_default_str();
+  sub->add_option("--noise-profile", a->profile,
+                  "Sensor model: measured (fitted to real iPhone captures, docs/NOISE_MODEL.md) or plain")
+      ->capture_default_str();
+  sub->add_option("--pose-noise", a->o.pose_noise_scale,
+                  "Pose error of the written trajectory: 0 = exact, 1 = measured ARKit drift and jitter")
+      ->capture_default_str();
+  sub->add_option("--pitch", a->pitch,
+                  "Viewing angles below horizontal in degrees, one full turn each (e.g. --pitch 20,45); "
+                  "default one turn at 27")
+      ->delimiter(',');
+  sub->add_option("--noise-param", a->noise_params,
+                  "Override one parameter of the measured model, NAME=VALUE (repeatable; for ablations)");
+  sub->add_option("--duration", a->duration_s, "Capture length in seconds (sets --frames at 10 Hz)");
+  sub->add_option("--speed-wobble", a->o.speed_wobble, "Relative swing of the walking speed (0-0.9)")
+      ->capture_default_str();
   sub->add_flag("--no-table", a->no_table, "No table under the object");
   sub->add_flag("-q,--quiet", a->quiet, "No summary");
+  a->limits.add_to(sub, false, true);
   add_command(sub, [a]() -> int {
     if (a->o.frames < 1) throw Error(ErrorKind::invalid_input, "--frames must be at least 1");
     if (!(a->o.size_m > 0)) throw Error(ErrorKind::invalid_input, "--size must be a positive number of metres");
     a->o.table = !a->no_table;
-    Mesh m = read_mesh(a->mesh);
+    if (a->profile == "measured") a->o.noise_profile = NoiseProfile::measured;
+    else if (a->profile == "plain") a->o.noise_profile = NoiseProfile::plain;
+    else throw Error(ErrorKind::invalid_input, "--noise-profile must be measured or plain");
+    a->o.pitch_deg = a->pitch;
+    for (const std::string& kv : a->noise_params) {
+      const auto eq = kv.find('=');
+      double v = 0;
+      try {
+        if (eq == std::string::npos) throw std::invalid_argument("no =");
+        std::size_t used = 0;
+        v = std::stod(kv.substr(eq + 1), &used);
+        if (used != kv.size() - eq - 1) throw std::invalid_argument("trailing");
+      } catch (const std::exception&) {
+        throw Error(ErrorKind::invalid_input, "--noise-param '" + kv + "': give NAME=NUMBER");
+      }
+      a->o.noise_overrides.emplace_back(kv.substr(0, eq), v);
+    }
+    if (a->duration_s != 0) {
+      if (!(a->duration_s >= 0.1) || !(a->duration_s <= 10000))
+        throw Error(ErrorKind::invalid_input, "--duration must be 0.1-10000 seconds");
+      a->o.frames = int(std::lround(a->duration_s * 10));
+    }
+    Limits limits = default_limits();
+    a->limits.apply(limits);
+    Mesh m = read_mesh(a->mesh, limits);
     SimulateReport r = simulate_capture(m, a->out, a->o);
     if (!a->quiet) {
       const Box3d& b = r.object_box_world;

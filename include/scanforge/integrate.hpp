@@ -23,6 +23,40 @@ struct IntegrationParams {
   float weight_high = 1.0f;      ///< ... high confidence (and sources without confidence)
   double min_depth_m = 0.1;      ///< depths outside [min, max] are ignored
   double max_depth_m = 5.0;
+  /// Free-space band in front of the truncation band, in units of mu: the blocks a pixel's ray
+  /// crosses that far in front of the measured surface are visited too, so their voxels take
+  /// +1 (seen empty). This is what out-votes flying pixels and depths that read short in the
+  /// space around an object. 0: only the blocks of the truncation band.
+  double front_trunc = 4.0;
+  /// Occupied band behind the truncation band, in units of mu: voxels between mu and
+  /// (1 + behind_trunc) mu behind the measured surface take -1 at behind_weight times the
+  /// pixel's weight (the inside of a solid object, which otherwise only outlier depths ever
+  /// reach). 0 or a zero weight: none (the plain TSDF).
+  double behind_trunc = 4.0;
+  float behind_weight = 0.2f;
+  /// Frames that must see an 8^3 block entirely empty before it is carved as free space.
+  int carve_min_frames = 3;
+};
+
+/// Per-frame processing before integration (src/refine). Outlier rejection is on by default
+/// (docs/ACCURACY.md: measured iPhone depth has a heavy tail that a running average cannot
+/// absorb); pose refinement and edge dropping are off. When pose refinement or outlier
+/// rejection is on, the capture is fused twice: the first pass builds a model (aligning each
+/// frame to the model built so far), the second re-fuses every frame into a fresh volume,
+/// aligned to and checked against the first pass's model.
+struct FrameRefineOptions {
+  /// Frame-to-model alignment: each frame's pose is refined against the TSDF (point-to-plane
+  /// on the signed distance field, as KinectFusion does with ICP) instead of trusting the
+  /// capture's poses blindly.
+  bool refine_poses = false;
+  /// Drop depths that disagree with the model along their ray (the measured point lies behind
+  /// the model's surface, or in space the model has seen empty) by more than `outlier_sigmas`
+  /// robust standard deviations of the frame's residuals.
+  bool reject_outliers = true;
+  double outlier_sigmas = 3.0;
+  /// Drop pixels within this many pixels of a depth discontinuity (0 = keep): flying pixels.
+  int drop_edges_px = 0;
+  bool enabled() const { return refine_poses || reject_outliers || drop_edges_px > 0; }
 };
 
 /// Integrates frames into a volume it owns. Created by make_integrator (one dispatch point).

@@ -29,6 +29,12 @@ struct ReconstructOptions {
   Device device = Device::auto_select;
   bool world_frame = false;                 ///< write metres in the capture's world frame
   std::filesystem::path save_volume;        ///< optional .npy
+  FrameRefineOptions refine;                ///< per-frame pose refinement / outlier rejection
+  /// Outlier rejection (a second fusion pass, see FrameRefineOptions) overrides refine's
+  /// setting when set. Unset = automatic: on for object scans (a box is given), off when the
+  /// volume spans the whole capture (room scans), where the second pass's ray marching costs
+  /// minutes while the heavy depth tail matters far less at centimetre voxels.
+  std::optional<bool> reject_outliers;
   Limits limits = default_limits();
 };
 
@@ -45,6 +51,8 @@ struct ReconstructReport {
   std::string device;          ///< integration device
   std::string extract_device;  ///< extraction device
   std::filesystem::path output;
+  std::map<std::string, double> refinement;           ///< figures of the refine step, when on
+  bool outlier_rejection = false;                     ///< whether the second, rejecting pass ran
   std::string to_json() const;
 };
 

@@ -4,9 +4,14 @@
 // A voxel centre p_w is moved into the camera (p_c = R_cw p_w + t_cw), projected with the
 // pinhole model to the nearest pixel, and compared with the depth measured there:
 //   sdf = depth(u, v) - z_c          (positive in front of the surface, i.e. outside)
-// Voxels with sdf < -mu are hidden behind the surface and left alone. Otherwise the voxel
-// takes the weighted running average of clamp(sdf / mu, -1, 1) with the pixel's weight, and
-// its weight grows by that weight up to the cap (paper section 2.1).
+// Voxels with sdf >= -mu take the weighted running average of clamp(sdf / mu, -1, 1) with the
+// pixel's weight, and their weight grows by that weight up to the cap (paper section 2.1).
+// Voxels a little further behind the surface, -(mu + behind) <= sdf < -mu, are inside the
+// object as far as this pixel can tell: they take the value -1 at a reduced weight
+// (behind_weight times the pixel's weight). Without this, nothing but outliers ever reaches
+// the interior of a solid object: a heavy-tailed depth that reads too far writes free space
+// (+1) there, and with no observation to contradict it the object comes out as a thin,
+// perforated shell. Voxels further behind are left alone (thin parts stay thin).
 #include <cstdint>
 
 #include "core/hd.hpp"
@@ -26,7 +31,20 @@ struct IntegrateParamsF {
   float max_weight;
   float min_depth_m, max_depth_m;
   float conf_weight[3]; // low, medium, high
+  float front_m;        // free-space band in front of the truncation band (0 = none)
+  float behind_m;       // occupied band behind the truncation band (0 = none)
+  float behind_weight;  // its weight, relative to the pixel's
+  int carve_frames;     // frames that must see a block empty before it is carved (>= 1)
 };
+
+/// The segment of a pixel's ray whose blocks a depth d visits: [d - mu - front, d + mu + behind].
+/// Voxels in front of the truncation band take +1 (seen empty) by the ordinary update.
+SF_HD float segment_near(const IntegrateParamsF& p, float d) { return d - p.trunc_m - p.front_m; }
+SF_HD float segment_length(const IntegrateParamsF& p) { return 2.0f * p.trunc_m + p.front_m + p.behind_m; }
+/// Depth of sample s of n along that segment (both backends use this exact expression).
+SF_HD float segment_sample_z(const IntegrateParamsF& p, float d, int s, int n) {
+  return segment_near(p, d) + segment_length(p) * float(s) / float(n - 1);
+}
 
 SF_HD void transform_point(const float* T, float x, float y, float z, float& ox, float& oy,
                            float& oz) {
@@ -91,8 +109,11 @@ SF_HD bool integrate_voxel_cam(float& tsdf, float& weight, float xc, float yc, f
   const float d = depth_m[pix];
   if (!(d >= p.min_depth_m) || !(d <= p.max_depth_m)) return false;  // also rejects 0 / NaN
   const float sdf = d - zc;
-  if (sdf < -p.trunc_m) return false;
-  const float w = conf ? p.conf_weight[conf[pix] > 2 ? 2 : conf[pix]] : p.conf_weight[2];
+  float w = conf ? p.conf_weight[conf[pix] > 2 ? 2 : conf[pix]] : p.conf_weight[2];
+  if (sdf < -p.trunc_m) {
+    if (!(sdf >= -p.trunc_m - p.behind_m)) return false;
+    w = w * p.behind_weight;
+  }
   if (!(w > 0.0f)) return false;
   tsdf_update(tsdf, weight, sdf, w, p);
   return true;

@@ -1,11 +1,13 @@
 // CPU integration that touches only what a frame sees.
 //
-// Pass 1 walks the depth image: for every valid pixel the segment [d - mu, d + mu] along its
-// ray is sampled (at most half a block apart) and the 8^3 blocks it passes through are
+// Pass 1 walks the depth image: for every valid pixel the segment [d - mu, d + mu + behind]
+// along its ray (the truncation band and the occupied band behind it) is sampled (at most half a block apart) and the 8^3 blocks it passes through are
 // collected, each block once per frame (an atomic frame stamp per block). Pass 2 runs the
 // shared per-voxel update (core/tsdf_math.hpp) over the voxels of those blocks only, in
 // parallel over blocks. Each voxel is written by exactly one task and frames are applied in
-// order, so the result is identical for any thread count.
+// order, so the result is identical for any thread count. Pass 3 carves, at block resolution,
+// the blocks that at least carve_frames frames have seen entirely empty (one frame is not
+// enough: a heavy-tailed depth that reads centimetres too far would carve the object's inside).
 #include "integrate/cpu_integrator.hpp"
 
 #include <tbb/blocked_range.h>
@@ -27,7 +29,7 @@ namespace {
 class CpuIntegrator final : public Integrator {
  public:
   CpuIntegrator(const VolumeGeometry& g, const IntegrationParams& p)
-      : volume_(g), params_(p), stamps_(g.block_count()) {
+      : volume_(g), params_(p), stamps_(g.block_count()), empty_count_(g.block_count(), 0) {
     for (auto& s : stamps_) s.store(0, std::memory_order_relaxed);
     pf_ = core_params(p);
     grid_ = block_grid(g);
@@ -42,7 +44,7 @@ class CpuIntegrator final : public Integrator {
 
     // Pass 1: blocks near the measured surface.
     const float block_m = float(volume_.geometry().voxel_size_m) * kBlockSide;
-    const int samples = core::segment_samples(pf_.trunc_m, block_m);
+    const int samples = core::segment_samples(core::segment_length(pf_), block_m);
     const float T_wc[12] = {
         float(frame.T_world_camera.R.m[0][0]), float(frame.T_world_camera.R.m[0][1]),
         float(frame.T_world_camera.R.m[0][2]), float(frame.T_world_camera.t.x),
@@ -61,7 +63,7 @@ class CpuIntegrator final : public Integrator {
           if (conf && !(pf_.conf_weight[conf[std::size_t(v) * frame.width + u] > 2 ? 2 : conf[std::size_t(v) * frame.width + u]] > 0.0f)) continue;
           const float rx = (float(u) - cam.cx) / cam.fx, ry = (float(v) - cam.cy) / cam.fy;
           for (int s = 0; s < samples; ++s) {
-            const float z = d - pf_.trunc_m + 2.0f * pf_.trunc_m * float(s) / float(samples - 1);
+            const float z = core::segment_sample_z(pf_, d, s, samples);
             if (z <= 0.0f) continue;
             float xw, yw, zw;
             core::transform_point(T_wc, rx * z, ry * z, z, xw, yw, zw);
@@ -121,7 +123,8 @@ class CpuIntegrator final : public Integrator {
         for (int by = 0; by < nby; ++by)
           for (int bx = 0; bx < nbx; ++bx) {
             const std::size_t b = std::size_t(bx) + std::size_t(nbx) * (std::size_t(by) + std::size_t(nby) * bz);
-            if (!free_blocks[b] && core::block_seen_empty(grid_, cam, pyr, pf_, bx, by, bz)) free_blocks[b] = 1;
+            if (!free_blocks[b] && core::block_seen_empty(grid_, cam, pyr, pf_, bx, by, bz))
+              free_blocks[b] = core::count_empty_view(empty_count_[b], pf_);
           }
     });
     total_ += updated.load();
@@ -139,6 +142,7 @@ class CpuIntegrator final : public Integrator {
   core::IntegrateParamsF pf_{};
   core::BlockGridF grid_{};
   std::vector<std::atomic<std::uint32_t>> stamps_;
+  std::vector<std::uint8_t> empty_count_;  // frames that saw each block empty (saturating)
   std::vector<std::uint32_t> blocks_;
   std::vector<float> pyramid_;
   std::uint32_t frame_counter_ = 0;

@@ -2,6 +2,7 @@
 // Which 8^3 blocks a frame can change: every block that the +-mu segment around a measured
 // depth passes through. Shared by the CPU and CUDA backends so both visit the same voxels.
 #include <cmath>
+#include <cstdint>
 
 #include "core/hd.hpp"
 #include "core/tsdf_math.hpp"
@@ -15,9 +16,10 @@ struct BlockGridF {
   int nbx, nby, nbz;    // block counts
 };
 
-/// Number of samples taken along the +-mu segment of a pixel: spaced at most half a block apart.
-SF_HD int segment_samples(float trunc_m, float block_m) {
-  int n = int(2.0f * trunc_m / (0.5f * block_m)) + 1;
+/// Number of samples taken along the segment of a pixel (segment_length, tsdf_math.hpp):
+/// spaced at most half a block apart.
+SF_HD int segment_samples(float segment_m, float block_m) {
+  int n = int(segment_m / (0.5f * block_m)) + 1;
   return n < 2 ? 2 : n;
 }
 
@@ -88,6 +90,12 @@ SF_HD bool block_seen_empty(const BlockGridF& g, const CameraF& cam, const Depth
   if (!(fu0 >= 0.0f) || !(fv0 >= 0.0f) || !(fu1 < float(cam.width)) || !(fv1 < float(cam.height))) return false;
   const float dmin = pyramid_min(pyr, int(fu0), int(fv0), int(fu1), int(fv1));
   return dmin > 0.0f && dmin - zmax > p.trunc_m;
+}
+
+/// Counts one more frame that saw a block empty; returns 1 once carve_frames frames have.
+SF_HD std::uint8_t count_empty_view(std::uint8_t& count, const IntegrateParamsF& p) {
+  if (count < 255) ++count;
+  return int(count) >= p.carve_frames ? 1 : 0;
 }
 
 }  // namespace scanforge::core

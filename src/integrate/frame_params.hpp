@@ -28,6 +28,18 @@ inline core::IntegrateParamsF core_params(const IntegrationParams& p) {
   f.conf_weight[0] = p.weight_low;
   f.conf_weight[1] = p.weight_medium;
   f.conf_weight[2] = p.weight_high;
+  if (!(p.behind_trunc >= 0) || !std::isfinite(p.behind_trunc))
+    throw Error(ErrorKind::invalid_input, "the occupied band behind the surface must be >= 0 truncation distances");
+  if (!(p.behind_weight >= 0) || !std::isfinite(p.behind_weight))
+    throw Error(ErrorKind::invalid_input, "the weight of the band behind the surface must be >= 0");
+  if (p.carve_min_frames < 1 || p.carve_min_frames > 255)
+    throw Error(ErrorKind::invalid_input, "the frames needed to carve a block must be 1 to 255");
+  if (!(p.front_trunc >= 0) || !std::isfinite(p.front_trunc))
+    throw Error(ErrorKind::invalid_input, "the free-space band in front of the surface must be >= 0 truncation distances");
+  f.front_m = float(p.front_trunc * p.truncation_m);
+  f.behind_m = p.behind_weight > 0 ? float(p.behind_trunc * p.truncation_m) : 0.0f;
+  f.behind_weight = p.behind_weight;
+  f.carve_frames = p.carve_min_frames;
   return f;
 }
 

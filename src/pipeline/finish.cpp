@@ -67,7 +67,11 @@ FinishReport finish_volume(const TsdfVolume& volume, const FinishOptions& opt) {
   FinishReport rep;
   const MeshFormat fmt = mesh_format_from_path(opt.output);
   auto t0 = Clock::now();
-  ExtractResult ex = extract_surface(volume, opt.extraction, opt.device);
+  // STL stores facet normals computed from the triangles, never vertex normals: don't compute
+  // (and transform) per-vertex normals that the file would drop.
+  ExtractParams xp = opt.extraction;
+  if (fmt == MeshFormat::stl) xp.compute_normals = false;
+  ExtractResult ex = extract_surface(volume, xp, opt.device);
   rep.extract_s = seconds_since(t0);
   rep.extraction = ex.stats;
   rep.device = cuda_extraction_available() ? to_string(resolve_device(opt.device)) : "cpu";

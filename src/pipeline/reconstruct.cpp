@@ -10,6 +10,7 @@
 #include "scanforge/error.hpp"
 #include "scanforge/mesh.hpp"
 #include "scanforge/pipeline.hpp"
+#include "refine/refine.hpp"
 
 namespace scanforge {
 namespace {
@@ -123,7 +124,33 @@ ReconstructReport reconstruct(const ReconstructOptions& opt, const ProgressFn& p
   Frame f;
   const std::size_t total = std::max<std::size_t>(1, rep.capture.frames_usable);
   double integrate_only = 0;
-  while (src->next(f)) {
+  FrameRefineOptions refine = opt.refine;
+  refine.reject_outliers = opt.reject_outliers.value_or(opt.box.has_value());
+  rep.outlier_rejection = refine.reject_outliers;
+  if (refine.enabled()) {  // src/refine: frame-to-model alignment, outlier rejection, edge dropping
+    integrator.reset();
+    refine::FusionStats fs;
+    integrator = refine::fuse_capture(
+        *src, refine, ip, [&] { return make_integrator(rep.volume, ip, opt.device); },
+        [&](const Frame& fr) {
+          ++rep.frames_read;
+          if (opt.box) up_sum = up_sum + fr.T_world_camera.R * Vec3d{0, -1, 0};
+        },
+        [&](int pass, int passes, double x) {
+          if (progress) progress("integrate", (pass - 1 + x) / passes);
+        },
+        &fs);
+    rep.frames_integrated = fs.frames_integrated;
+    if (fs.frames_seeing_nothing) rep.frames_skipped["sees nothing of the volume"] += fs.frames_seeing_nothing;
+    rep.refinement = {{"passes", fs.passes},
+                      {"poses_refined", double(fs.poses_refined)},
+                      {"mean_pose_correction_mm", fs.mean_correction_m * 1e3},
+                      {"max_pose_correction_mm", fs.max_correction_m * 1e3},
+                      {"mean_pose_correction_deg", fs.mean_correction_deg},
+                      {"rejected_depth_share", fs.rejected_share},
+                      {"edge_pixels_dropped", double(fs.edge_pixels_dropped)}};
+  }
+  while (!refine.enabled() && src->next(f)) {
     ++rep.frames_read;
     if (opt.box) up_sum = up_sum + f.T_world_camera.R * Vec3d{0, -1, 0};  // else summed in the bounds pass
     auto ti = Clock::now();
@@ -201,6 +228,8 @@ std::string ReconstructReport::to_json() const {
                   {"closed_against_box_m2", e.area_closed_box_m2},
                   {"closed_against_box_share", share_box},
                   {"flat_base_m2", e.area_base_m2}};
+  j["outlier_rejection"] = outlier_rejection;
+  if (!refinement.empty()) j["refinement"] = refinement;
   j["stage_seconds"] = stage_seconds;
   return j.dump(2);
 }

@@ -33,7 +33,9 @@ struct ExactDepth {
   int width = 0, height = 0;
   std::vector<double> depth_m;
   std::vector<float> cos_incidence;
+  std::vector<std::uint32_t> triangle;  ///< scene triangle hit per pixel (kNoTriangle: none); may be empty
 };
+constexpr std::uint32_t kNoTriangle = 0xFFFFFFFFu;
 
 /// Applies the model to one frame: depth in millimetres (0 = invalid) and confidence 0/1/2.
 /// Noise is drawn per pixel from a stream keyed by (seed, frame_index, pixel), so the result

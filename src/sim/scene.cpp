@@ -106,6 +106,7 @@ ExactDepth render_exact(const Scene& scene, const PinholeK& K, int width, int he
   const std::size_t n = std::size_t(width) * std::size_t(height);
   out.depth_m.assign(n, 0.0);
   out.cos_incidence.assign(n, 0.0f);
+  out.triangle.assign(n, kNoTriangle);
   const Mat3d& R = T_world_camera.R;
   const Vec3d o = T_world_camera.t;
   tbb::parallel_for(tbb::blocked_range<int>(0, height), [&](const tbb::blocked_range<int>& rows) {
@@ -117,6 +118,7 @@ ExactDepth render_exact(const Scene& scene, const PinholeK& K, int width, int he
         if (!hit) continue;
         const std::size_t i = std::size_t(v) * width + u;
         out.depth_m[i] = hit->t;
+        out.triangle[i] = hit->triangle;
         const Vec3d nrm = scene.bvh.triangle_normal(hit->triangle);
         out.cos_incidence[i] = float(std::abs(dot(normalized(d), nrm)));
       }

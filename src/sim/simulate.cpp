@@ -9,6 +9,7 @@
 // sibling folder, which is renamed onto the output path at the end (rename(2) also replaces an
 // empty folder), and removed on any failure.
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 #include <fcntl.h>
@@ -26,7 +27,9 @@
 #include "io/file_io.hpp"
 #include "scanforge/error.hpp"
 #include "scanforge/simulate.hpp"
+#include "sim/measured_noise.hpp"
 #include "sim/noise_model.hpp"
+#include "sim/pose_noise.hpp"
 #include "sim/scene.hpp"
 #include "sim/trajectory.hpp"
 
@@ -57,6 +60,16 @@ void validate(const SimulateOptions& o) {
     bad_option(fmt::format("orbit radius {} m is outside 0-4 m (0 = chosen from the size)", o.orbit_radius_m));
   if (!std::isfinite(o.noise_scale) || o.noise_scale < 0 || o.noise_scale > 100)
     bad_option(fmt::format("noise scale {} is outside 0-100 (1 = the default sensor model)", o.noise_scale));
+  if (!std::isfinite(o.pose_noise_scale) || o.pose_noise_scale < 0 || o.pose_noise_scale > 100)
+    bad_option(fmt::format("pose noise scale {} is outside 0-100 (0 = exact poses, 1 = measured ARKit error)",
+                           o.pose_noise_scale));
+  if (o.pitch_deg.size() > 12)
+    bad_option(fmt::format("{} orbit heights; give at most 12 viewing angles", o.pitch_deg.size()));
+  for (double p : o.pitch_deg)
+    if (!std::isfinite(p) || p < 0 || p > 80)
+      bad_option(fmt::format("viewing angle (pitch) {} degrees is outside 0-80 (degrees below horizontal)", p));
+  if (!std::isfinite(o.speed_wobble) || o.speed_wobble < 0 || o.speed_wobble > 0.9)
+    bad_option(fmt::format("speed wobble {} is outside 0-0.9", o.speed_wobble));
 }
 
 // The output path without a trailing separator ("out/" -> "out").
@@ -81,7 +94,7 @@ void check_target(const fs::path& target) {
                 target.string() + ": folder is not empty; give a new or empty folder for the capture");
 }
 
-std::string odometry_csv(const std::vector<sim::CameraPose>& poses) {
+std::string odometry_csv(const std::vector<sim::CameraPose>& poses) {  // Stray's layout
   std::string s = "timestamp, frame, x, y, z, qx, qy, qz, qw\n";
   for (std::size_t i = 0; i < poses.size(); ++i) {
     const auto& T = poses[i].T_world_camera;
@@ -144,18 +157,34 @@ void fsync_folder(const fs::path& dir) {
 /// the placed object's box, the table height, and a volume box for `reconstruct --box` that
 /// encloses the object with a margin and whose bottom face sits 1 mm above the table top, so
 /// the reconstruction gets a flat base and none of the table.
-static std::string truth_json(const sim::Scene& scene, const SimulateOptions& o) {
+/// "compare_clip_box" is the box `scanforge compare --clip-box` should count samples in: the
+/// same, but starting 3 mm above the table, so that neither the reconstruction's flat base (the
+/// cut at the box's bottom face) nor the ground truth's contact with the table is judged.
+static std::string truth_json(const sim::Scene& scene, const SimulateOptions& o, double radius,
+                              const std::vector<double>& pitches, std::size_t seen) {
   const Box3d b = scene.object_box_world;
-  const double m = 0.02, base = b.min.y + 0.001;
+  const double m = 0.02, base = b.min.y + 0.001, clip = b.min.y + 0.003;
+  std::string pitch_list, overrides;
+  for (std::size_t i = 0; i < o.noise_overrides.size(); ++i)
+    overrides += fmt::format("{}\"{}\": {}", i ? ", " : "", o.noise_overrides[i].first, o.noise_overrides[i].second);
+  for (std::size_t i = 0; i < pitches.size(); ++i) pitch_list += fmt::format("{}{:g}", i ? ", " : "", pitches[i]);
   return fmt::format(
       "{{\n  \"object_box_world\": [{:.6f}, {:.6f}, {:.6f}, {:.6f}, {:.6f}, {:.6f}],\n"
       "  \"table\": {},\n  \"table_height_m\": {:.6f},\n"
       "  \"suggested_box\": \"{:.4f},{:.4f},{:.4f},{:.4f},{:.4f},{:.4f}\",\n"
-      "  \"size_m\": {:.6f},\n  \"frames\": {},\n  \"seed\": {},\n  \"noise_scale\": {}\n}}\n",
+      "  \"compare_clip_box\": \"{:.4f},{:.4f},{:.4f},{:.4f},{:.4f},{:.4f}\",\n"
+      "  \"size_m\": {:.6f},\n  \"frames\": {},\n  \"rate_hz\": {},\n  \"seed\": {},\n"
+      "  \"noise_profile\": \"{}\",\n  \"noise_scale\": {},\n  \"pose_noise_scale\": {},\n"
+      "  \"orbit_radius_m\": {:.4f},\n  \"pitch_deg\": [{}],\n  \"speed_wobble\": {},\n"
+      "  \"object_triangles\": {},\n  \"object_triangles_seen\": {},\n  \"noise_overrides\": {{{}}}\n}}\n",
       b.min.x, b.min.y, b.min.z, b.max.x, b.max.y, b.max.z, o.table ? "true" : "false", b.min.y,
-      b.min.x - m, o.table ? base : b.min.y - m, b.min.z - m, b.max.x + m, b.max.y + m, b.max.z + m, o.size_m,
-      o.frames, o.seed, o.noise_scale);
+      b.min.x - m, o.table ? base : b.min.y - m, b.min.z - m, b.max.x + m, b.max.y + m, b.max.z + m,
+      b.min.x - m, o.table ? clip : b.min.y - m, b.min.z - m, b.max.x + m, b.max.y + m, b.max.z + m, o.size_m,
+      o.frames, kRateHz, o.seed, o.noise_profile == NoiseProfile::plain ? "plain" : "measured", o.noise_scale,
+      o.pose_noise_scale, radius, pitch_list, o.speed_wobble, scene.object_world.triangles.size(), seen, overrides);
 }
+
+std::vector<std::string> measured_noise_parameter_names() { return sim::measured_noise_parameter_list(); }
 
 SimulateReport simulate_capture(const Mesh& mesh, const fs::path& out_dir, const SimulateOptions& options) {
   validate(options);
@@ -187,12 +216,32 @@ SimulateReport simulate_capture(const Mesh& mesh, const fs::path& out_dir, const
   orbit.frames = options.frames;
   orbit.rate_hz = kRateHz;
   orbit.seed = options.seed;
-  const std::vector<sim::CameraPose> poses = sim::orbit_trajectory(orbit);
+  orbit.ring_pitch_deg = options.pitch_deg;
+  orbit.speed_wobble = options.speed_wobble;
+  const std::vector<sim::CameraPose> poses = sim::orbit_trajectory(orbit);  // the true path
+  const std::vector<sim::CameraPose> reported =
+      sim::perturb_poses(poses, sim::PoseNoiseParams{}, options.pose_noise_scale, options.seed);
 
   const PinholeK K_rgb = sim::iphone_rgb_intrinsics();
   const PinholeK K = K_rgb.scaled(double(options.width) / sim::kRgbWidth, double(options.height) / sim::kRgbHeight);
+  const bool measured = options.noise_profile == NoiseProfile::measured;
   const sim::NoiseModelParams noise;
+  sim::MeasuredNoiseParams mnoise;
+  for (const auto& [name, value] : options.noise_overrides) {
+    if (!std::isfinite(value)) bad_option("noise parameter " + name + " must be a finite number");
+    if (!sim::set_measured_noise_parameter(mnoise, name, value))
+      bad_option("unknown noise parameter '" + name + "'; known: " + fmt::format("{}", fmt::join(sim::measured_noise_parameter_list(), ", ")));
+  }
+  const double max_range_m = measured ? mnoise.max_range_m : noise.max_range_m;
+  const std::vector<sim::FrameNoiseState> frame_states =
+      measured ? sim::frame_noise_states(mnoise, std::size_t(options.frames), kRateHz, options.seed)
+               : std::vector<sim::FrameNoiseState>{};
+  const sim::NoiseCamera ncam{K.fx, K.fy, K.cx, K.cy, kRateHz};
+  // Which object triangles some depth ray hit (ground_truth_visible.ply).
+  std::vector<std::atomic<std::uint8_t>> seen(scene.object_triangles);
+  for (auto& v : seen) v.store(0, std::memory_order_relaxed);
 
+  std::size_t triangles_seen = 0;
   const std::vector<fs::path> created_parents = create_parents(target);
   const fs::path tmp = make_temp_sibling(target);
   try {
@@ -202,19 +251,33 @@ SimulateReport simulate_capture(const Mesh& mesh, const fs::path& out_dir, const
       for (int f = r.begin(); f < r.end(); ++f) {
         const sim::ExactDepth exact =
             sim::render_exact(scene, K, options.width, options.height, poses[std::size_t(f)].T_world_camera,
-                              noise.max_range_m);
+                              max_range_m);
+        for (std::uint32_t t : exact.triangle)
+          if (t < scene.object_triangles) seen[t].store(1, std::memory_order_relaxed);
         image::ImageU16 depth;
         image::ImageU8 conf;
-        sim::apply_noise_model(noise, exact, options.noise_scale, options.seed, std::uint64_t(f), depth, conf);
+        if (measured)
+          sim::apply_measured_noise(mnoise, exact, ncam, frame_states[std::size_t(f)], options.noise_scale,
+                                    options.seed, std::uint64_t(f), depth, conf);
+        else
+          sim::apply_noise_model(noise, exact, options.noise_scale, options.seed, std::uint64_t(f), depth, conf);
         const std::string name = fmt::format("{:06d}.png", f);
         io::write_file_atomic(tmp / "depth" / name, image::encode_png_u16(depth));
         io::write_file_atomic(tmp / "confidence" / name, image::encode_png_u8(conf));
       }
     });
-    io::write_file_atomic(tmp / "odometry.csv", odometry_csv(poses));
+    io::write_file_atomic(tmp / "odometry.csv", odometry_csv(reported));
+    if (options.pose_noise_scale > 0) io::write_file_atomic(tmp / "odometry_true.csv", odometry_csv(poses));
     io::write_file_atomic(tmp / "camera_matrix.csv", camera_matrix_csv(K_rgb));
     write_mesh(tmp / "ground_truth.ply", scene.object_world, MeshFormat::ply);
-    io::write_file_atomic(tmp / "scanforge_sim.json", truth_json(scene, options));
+    Mesh visible = scene.object_world;
+    visible.triangles.clear();
+    for (std::size_t t = 0; t < seen.size(); ++t)
+      if (seen[t].load(std::memory_order_relaxed)) visible.triangles.push_back(scene.object_world.triangles[t]);
+    triangles_seen = visible.triangles.size();
+    if (!visible.triangles.empty()) write_mesh(tmp / "ground_truth_visible.ply", visible, MeshFormat::ply);
+    const std::vector<double> pitches = options.pitch_deg.empty() ? std::vector<double>{orbit.pitch_deg} : options.pitch_deg;
+    io::write_file_atomic(tmp / "scanforge_sim.json", truth_json(scene, options, radius, pitches, triangles_seen));
     fsync_folder(tmp / "depth");
     fsync_folder(tmp / "confidence");
     fsync_folder(tmp);
@@ -238,6 +301,7 @@ SimulateReport simulate_capture(const Mesh& mesh, const fs::path& out_dir, const
   report.frames_written = options.frames;
   report.object_box_world = box;
   report.table_height_m = scene.table_height_m;
+  report.triangles_seen = triangles_seen;
   return report;
 }
 

@@ -106,13 +106,31 @@ std::vector<CameraPose> orbit_trajectory(const OrbitParams& p) {
     }
   const double pitch_phase = rng.uniform(0, 2 * kPi);
   const double radius_phase = rng.uniform(0, 2 * kPi);
+  const double speed_phase = rng.uniform(0, 2 * kPi);
   const double deg = kPi / 180;
+  const std::vector<double> rings = p.ring_pitch_deg.empty() ? std::vector<double>{p.pitch_deg} : p.ring_pitch_deg;
+  const int turns = int(rings.size());
+  const double wobble = std::clamp(p.speed_wobble, 0.0, 0.9);
+  const int wobble_cycles = 2 * turns + 1;
 
   std::vector<CameraPose> poses(std::size_t(std::max(0, p.frames)));
   for (int i = 0; i < p.frames; ++i) {
     const double t = double(i) / p.rate_hz;
-    const double theta = 2 * kPi * double(i) / double(p.frames);
-    const double pitch = (p.pitch_deg + p.pitch_swing_deg * std::sin(theta + pitch_phase)) * deg;
+    // Progress over the whole path, warped by the walking-speed swing (g(0) = 0, g(1) = 1).
+    double s = double(i) / double(p.frames);
+    if (wobble > 0)
+      s += wobble * (std::sin(2 * kPi * wobble_cycles * s + speed_phase) - std::sin(speed_phase)) /
+           (2 * kPi * wobble_cycles);
+    const double q = s * turns;  // turns done so far
+    const double theta = 2 * kPi * q;
+    const int ring = std::clamp(int(q), 0, turns - 1);
+    double ring_pitch = rings[std::size_t(ring)];
+    const double frac = q - ring;
+    if (ring + 1 < turns && frac > 0.85) {
+      const double a = (frac - 0.85) / 0.15, smooth = a * a * (3 - 2 * a);
+      ring_pitch += smooth * (rings[std::size_t(ring + 1)] - ring_pitch);
+    }
+    const double pitch = (ring_pitch + p.pitch_swing_deg * std::sin(theta + pitch_phase)) * deg;
     const double radius = p.radius_m * (1 + p.radius_swing * std::sin(2 * theta + radius_phase));
     Vec3d eye = p.target_world + Vec3d{radius * std::sin(theta), radius * std::tan(pitch),
                                        radius * std::cos(theta)};

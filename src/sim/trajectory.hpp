@@ -29,9 +29,15 @@ struct OrbitParams {
   double tremor_position_m = 0.003;  ///< hand tremor bound per axis (metres)
   double tremor_rotation_deg = 1.0;  ///< hand tremor bound (degrees)
   std::uint64_t seed = 1;
+  /// Several heights: one full turn per entry at that mean viewing angle (degrees down),
+  /// moving smoothly to the next over the last 15 % of each turn. Empty: one turn at pitch_deg.
+  std::vector<double> ring_pitch_deg;
+  /// Relative swing of the walking speed around the orbit (0 = steady; below 1). The angle
+  /// still advances monotonically and the turns still close.
+  double speed_wobble = 0;
 };
 
-/// The orbit's poses (frames of them), starting on the target's +Z side.
+/// The orbit's poses (frames of them, spread over all turns), starting on the target's +Z side.
 std::vector<CameraPose> orbit_trajectory(const OrbitParams& params);
 
 /// c2w pose with CV axes at `eye` aiming at `target`, with image "up" (-y) towards world `up`.

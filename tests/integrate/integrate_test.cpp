@@ -113,6 +113,8 @@ TEST(CpuIntegrator, PlaneGivesAnalyticTsdfNearTheSurface) {
   VolumeGeometry g = small_grid();
   IntegrationParams ip;
   ip.truncation_m = 0.02;
+  ip.front_trunc = 0;     // the plain TSDF band (the bands around it: OccupiedBandBehindTheSurface)
+  ip.behind_weight = 0;
   auto integ = make_cpu_integrator(g, ip);
   const float D = 0.5f;
   Frame f = plane_frame(D);
@@ -139,6 +141,8 @@ TEST(CpuIntegrator, TouchesOnlyBlocksNearTheSurface) {
   g.nz = 160;  // 0.8 m deep
   IntegrationParams ip;
   ip.truncation_m = 0.01;
+  ip.front_trunc = 0;
+  ip.behind_weight = 0;
   auto integ = make_cpu_integrator(g, ip);
   integ->integrate(plane_frame(0.6f));
   const auto& touched = integ->volume().touched_blocks();
@@ -149,6 +153,20 @@ TEST(CpuIntegrator, TouchesOnlyBlocksNearTheSurface) {
   EXPECT_LE(n, std::size_t(g.bx()) * g.by() * 2);
   // Voxels far in front of the plane were not visited at all.
   EXPECT_EQ(integ->volume().at(12, 12, 10).weight, 0.0f);
+
+  // The default bands (free space front_trunc mu in front, occupied behind_trunc mu behind)
+  // widen the segment to (2 + front + behind) mu = 0.1 m: at most that many 4 cm block layers
+  // plus one, and still nothing far in front.
+  IntegrationParams def;
+  def.truncation_m = 0.01;
+  auto integ2 = make_cpu_integrator(g, def);
+  integ2->integrate(plane_frame(0.6f));
+  std::size_t n2 = 0;
+  for (auto t : integ2->volume().touched_blocks()) n2 += t != 0;
+  const double seg = (2 + def.front_trunc + def.behind_trunc) * def.truncation_m;
+  EXPECT_GT(n2, n);
+  EXPECT_LE(n2, std::size_t(g.bx()) * g.by() * std::size_t(std::ceil(seg / (8 * g.voxel_size_m)) + 1));
+  EXPECT_EQ(integ2->volume().at(12, 12, 10).weight, 0.0f);
 }
 
 TEST(CpuIntegrator, SameVolumeForAnyThreadCount) {
@@ -202,6 +220,7 @@ TEST(CpuIntegrator, CarvesBlocksSeenEntirelyEmpty) {
   g.nz = 80;  // z from 0.3 to 0.695 m
   IntegrationParams ip;
   ip.truncation_m = 0.01;
+  ip.carve_min_frames = 1;
   auto integ = make_cpu_integrator(g, ip);
   const float D = 0.55f;
   Frame f = plane_frame(D, 160, 120);
@@ -227,4 +246,62 @@ TEST(CpuIntegrator, CarvesBlocksSeenEntirelyEmpty) {
   std::fill(bad.depth_m.begin(), bad.depth_m.end(), 0.0f);
   integ2->integrate(bad);
   for (auto b : integ2->volume().free_blocks()) EXPECT_EQ(b, 0);
+
+  // By default one frame is not enough: a block is carved once carve_min_frames frames have
+  // seen it empty (a single depth that reads centimetres too far must not carve an object's
+  // inside).
+  IntegrationParams ip3 = ip;
+  ip3.carve_min_frames = 3;
+  auto integ3 = make_cpu_integrator(g, ip3);
+  for (int k = 0; k < 3; ++k) {
+    integ3->integrate(f);
+    std::size_t n = 0;
+    for (auto b : integ3->volume().free_blocks()) n += b != 0;
+    if (k < 2) EXPECT_EQ(n, 0u) << "after " << k + 1 << " frame(s)";
+    else EXPECT_EQ(n, n_free);
+  }
+  EXPECT_EQ(integ3->volume().free_blocks(), v.free_blocks());
+}
+
+// The occupied band behind the surface: voxels between mu and (1 + behind_trunc) mu behind a
+// measured plane take -1 at behind_weight times the pixel weight; voxels further behind stay
+// untouched, and the truncation band itself is unchanged.
+TEST(CpuIntegrator, OccupiedBandBehindTheSurface) {
+  VolumeGeometry g = small_grid();
+  g.nx = g.ny = 16;
+  g.origin_m = {-0.0375, -0.0375, 0.3};
+  g.nz = 80;
+  IntegrationParams ip;
+  ip.truncation_m = 0.01;
+  ip.behind_trunc = 2.0;
+  ip.behind_weight = 0.25f;
+  IntegrationParams plain = ip;
+  plain.behind_weight = 0;
+  const float D = 0.45f;
+  Frame f = plane_frame(D, 160, 120);
+  f.K = {150.0, 150.0, 79.5, 59.5, 160, 120};
+  auto a = make_cpu_integrator(g, ip), b = make_cpu_integrator(g, plain);
+  a->integrate(f);
+  b->integrate(f);
+  const TsdfVolume &va = a->volume(), &vb = b->volume();
+  std::size_t band = 0, behind = 0;
+  for (int z = 0; z < g.nz; ++z) {
+    const double sdf = D - (g.origin_m.z + z * g.voxel_size_m);
+    const Voxel& x = va.at(8, 8, z);
+    const Voxel& y = vb.at(8, 8, z);
+    if (sdf >= -ip.truncation_m + 1e-4) {
+      EXPECT_EQ(x.tsdf, y.tsdf) << "z " << z;
+      EXPECT_EQ(x.weight, y.weight);
+      band += x.weight > 0;
+    } else if (sdf < -ip.truncation_m - 1e-4 && sdf > -3 * ip.truncation_m + 1e-4) {
+      EXPECT_FLOAT_EQ(x.tsdf, -1.0f) << "z " << z;
+      EXPECT_FLOAT_EQ(x.weight, 0.25f);
+      EXPECT_EQ(y.weight, 0.0f);
+      ++behind;
+    } else if (sdf < -3 * ip.truncation_m - 1e-4) {
+      EXPECT_EQ(x.weight, 0.0f) << "z " << z;
+    }
+  }
+  EXPECT_GT(band, 5u);
+  EXPECT_GE(behind, 3u);
 }

@@ -12,6 +12,8 @@
 #include <cmath>
 #include <fstream>
 #include <sstream>
+#include <algorithm>
+#include <nlohmann/json.hpp>
 
 #include "common/test_util.hpp"
 #include "io/file_io.hpp"
@@ -82,6 +84,8 @@ ReadCapture read_back(const fs::path& dir) {
 struct BackProjection {
   std::size_t valid = 0, on_object = 0, on_table = 0, off = 0;
   double worst_m = 0;
+  std::vector<double> distance[3];  ///< per confidence level: distance to the object or table
+  std::vector<double> depth[3];     ///< ... and the pixel's depth
 };
 
 // Every valid pixel of every frame must lie on the object (within tol) or on the table top.
@@ -124,7 +128,10 @@ BackProjection back_project_all(const fs::path& dir, const Mesh& placed, double 
         } else {
           ++bp.off;
         }
-        bp.worst_m = std::max(bp.worst_m, table ? std::min(d_obj, d_table) : d_obj);
+        const double d_near = table ? std::min(d_obj, d_table) : d_obj;
+        bp.worst_m = std::max(bp.worst_m, d_near);
+        bp.distance[c].push_back(d_near);
+        bp.depth[c].push_back(z);
       }
     EXPECT_GT(frame_object, 300u) << "frame " << f << ": the object should be in view";
   }
@@ -160,8 +167,11 @@ TEST(Simulate, WritesAStrayScannerFolder) {
   const SimulateReport r = simulate_capture(mesh, out, o);
   EXPECT_EQ(r.frames_written, 12);
 
-  std::vector<std::string> expected = {"camera_matrix.csv", "confidence", "depth", "ground_truth.ply",
-                                       "odometry.csv"};
+  // The Stray layout plus the known answers: the placed mesh, its visible part and the
+  // settings (no odometry_true.csv: pose noise is off by default, the written poses are true).
+  std::vector<std::string> expected = {"camera_matrix.csv", "confidence",         "depth",
+                                       "ground_truth.ply",  "ground_truth_visible.ply", "odometry.csv",
+                                       "scanforge_sim.json"};
   for (int f = 0; f < 12; ++f) {
     char n[32];
     std::snprintf(n, sizeof n, "%06d.png", f);
@@ -189,6 +199,36 @@ TEST(Simulate, WritesAStrayScannerFolder) {
   const auto d0 = simtest::decode_gray_png(slurp(out / "depth" / "000000.png"));
   EXPECT_EQ(d0.width, 256);
   EXPECT_EQ(d0.height, 192);
+
+  // The known answers: the object box of the report and a volume box that encloses it.
+  const auto meta = nlohmann::json::parse(slurp(out / "scanforge_sim.json"));
+  EXPECT_EQ(meta.at("frames").get<int>(), 12);
+  EXPECT_EQ(meta.at("noise_profile").get<std::string>(), "measured");
+  const auto ob = meta.at("object_box_world");
+  EXPECT_NEAR(ob.at(0).get<double>(), r.object_box_world.min.x, 1e-5);
+  EXPECT_NEAR(ob.at(4).get<double>(), r.object_box_world.max.y, 1e-5);
+  const auto box = numbers(meta.at("suggested_box").get<std::string>());
+  ASSERT_EQ(box.size(), 6u);
+  for (int k = 0; k < 3; ++k) {
+    EXPECT_LE(box[k], r.object_box_world.min[k] + 0.0011);  // the base face may sit 1 mm above the table
+    EXPECT_GT(box[3 + k], r.object_box_world.max[k]);
+  }
+  // Visible truth: a non-empty subset of the truth's triangles.
+  const Mesh gt = read_mesh(out / "ground_truth.ply"), vis = read_mesh(out / "ground_truth_visible.ply");
+  EXPECT_GT(vis.triangles.size(), 0u);
+  EXPECT_LE(vis.triangles.size(), gt.triangles.size());
+
+  // With pose noise on, the written trajectory is the noisy one and the true one sits beside it.
+  o.pose_noise_scale = 1;
+  const fs::path noisy = tmp / "noisy";
+  simulate_capture(mesh, noisy, o);
+  ASSERT_TRUE(fs::exists(noisy / "odometry_true.csv"));
+  const ReadCapture rn = read_back(noisy);
+  ASSERT_EQ(rn.T_world_camera.size(), 12u);
+  double moved = 0;
+  for (std::size_t i = 0; i < 12; ++i) moved = std::max(moved, norm(rn.T_world_camera[i].t - rc.T_world_camera[i].t));
+  EXPECT_GT(moved, 1e-4);  // the reported poses really carry an error
+  EXPECT_LT(moved, 0.05);  // of millimetres, not of a different trajectory
 }
 
 TEST(Simulate, NoiselessDepthBackProjectsOntoTheMeshOrTable) {
@@ -248,25 +288,50 @@ TEST(Simulate, WithoutTableOnlyTheObjectHasDepth) {
   EXPECT_EQ(bp.valid, bp.on_object);
 }
 
-TEST(Simulate, NoiseIsPlausibleAndConfidenceMostlyHigh) {
+// The measured noise model (docs/NOISE_MODEL.md) on an object at 0.3-0.5 m: high-confidence
+// depths are accurate to about a millimetre with a heavy tail, medium and low confidence are
+// much noisier, and every confidence level occurs with high the most common.
+TEST(Simulate, NoiseFollowsTheMeasuredModelAndConfidenceMostlyHigh) {
   sftest::TempDir tmp("sim");
   const Mesh mesh = simtest::icosphere(3, 1.0);
   SimulateOptions o;
-  o.frames = 4;
+  o.frames = 8;
   o.noise_scale = 1;
   const SimulateReport r = simulate_capture(mesh, tmp / "cap", o);
   const Mesh placed = read_mesh(tmp / "cap" / "ground_truth.ply");
-  // At 0.5-0.8 m, sigma is under 2.3 mm: 6 sigma stays under 15 mm.
   const BackProjection bp = back_project_all(tmp / "cap", placed, r.table_height_m, true, 0.015);
-  EXPECT_LT(double(bp.off), 1e-4 * double(bp.valid));
-  std::size_t counts[3] = {};
-  const auto conf = simtest::decode_gray_png(slurp(tmp / "cap" / "confidence" / "000001.png"));
-  const auto depth = simtest::decode_gray_png(slurp(tmp / "cap" / "depth" / "000001.png"));
-  for (std::size_t i = 0; i < conf.pixels.size(); ++i)
-    if (depth.pixels[i]) ++counts[conf.pixels[i]];
-  EXPECT_GT(counts[2], counts[1]);
-  EXPECT_GT(counts[1], 0u);
-  EXPECT_GT(counts[0], 0u);
+  auto quantile = [](std::vector<double> v, double q) {
+    std::sort(v.begin(), v.end());
+    return v.empty() ? 0.0 : v[std::size_t(q * double(v.size() - 1))];
+  };
+  const auto& hi = bp.distance[2];
+  ASSERT_GT(hi.size(), 10000u);
+  // sigma_high(z) is 1.5-2 mm at 0.3-0.5 m (the c/z term). The distance to the surface is the
+  // depth error times the cosine of incidence: its median sits well under sigma, but above the
+  // float16 + mm storage step.
+  const double med = quantile(hi, 0.5);
+  EXPECT_GT(med, 0.0002);
+  EXPECT_LT(med, 0.003);
+  // Heavy tail: a few per cent of high-confidence pixels are off by more than 5 sigma (the real
+  // captures: 9.7 %), but not most of them.
+  std::size_t far = 0;
+  for (std::size_t i = 0; i < hi.size(); ++i) {
+    const double z = bp.depth[2][i];
+    const double sigma = 0.0001 + 0.00043 * z * z + 0.00052 / z;
+    far += hi[i] > 5 * sigma;
+  }
+  EXPECT_GT(double(far), 0.005 * double(hi.size()));
+  EXPECT_LT(double(far), 0.35 * double(hi.size()));
+  // Medium and low confidence are the noisy ones (sigma 6 mm and 4 cm at these ranges).
+  ASSERT_GT(bp.distance[1].size(), 100u);
+  ASSERT_GT(bp.distance[0].size(), 100u);
+  EXPECT_GT(quantile(bp.distance[1], 0.9), quantile(hi, 0.9));
+  EXPECT_GT(quantile(bp.distance[0], 0.9), quantile(bp.distance[1], 0.9));
+  // Confidence: high is the majority at these ranges, and every level occurs.
+  EXPECT_GT(hi.size(), bp.distance[1].size() + bp.distance[0].size());
+  // ARKit returns a depth everywhere it looks (measured dropout: none): almost every pixel that
+  // sees the object or the table has a depth.
+  EXPECT_GT(bp.valid, std::size_t(8) * 256 * 192 / 2);
 }
 
 std::map<std::string, std::string> all_files(const fs::path& dir) {

@@ -5,7 +5,7 @@
 // Per frame, on one explicit stream and without any host synchronisation:
 //   1. the depth (and confidence) image is copied from a pinned staging buffer (two slots, so
 //      the host fills the next frame's slot while the GPU works on this one);
-//   2. mark_blocks: one thread per pixel samples its +-mu segment and appends every block it
+//   2. mark_blocks: one thread per pixel samples its [d - mu, d + mu + behind] segment and appends every block it
 //      passes through to a device list, once per frame (atomicExch on a per-block frame stamp);
 //   3. integrate_blocks: a persistent grid walks that list, one 8^3 block per CUDA block of
 //      512 threads, one voxel per thread.
@@ -40,7 +40,7 @@ __global__ void mark_blocks(const float* __restrict__ depth, const std::uint8_t*
   if (conf && !(p.conf_weight[conf[pix] > 2 ? 2 : conf[pix]] > 0.0f)) return;
   const float rx = (float(u) - fa.cam.cx) / fa.cam.fx, ry = (float(v) - fa.cam.cy) / fa.cam.fy;
   for (int s = 0; s < fa.samples; ++s) {
-    const float z = d - p.trunc_m + 2.0f * p.trunc_m * float(s) / float(fa.samples - 1);
+    const float z = core::segment_sample_z(p, d, s, fa.samples);
     if (z <= 0.0f) continue;
     float xw, yw, zw;
     core::transform_point(fa.T_wc, rx * z, ry * z, z, xw, yw, zw);
@@ -110,13 +110,14 @@ __global__ void build_pyramid(const float* __restrict__ depth, const std::uint8_
 }
 
 __global__ void carve_blocks(core::BlockGridF g, core::CameraF cam, core::DepthPyramidView pyr,
-                             core::IntegrateParamsF p, std::uint8_t* __restrict__ free_blocks) {
+                             core::IntegrateParamsF p, std::uint8_t* __restrict__ free_blocks,
+                             std::uint8_t* __restrict__ empty_count) {
   const unsigned b = blockIdx.x * blockDim.x + threadIdx.x;
   const unsigned nb = unsigned(g.nbx) * unsigned(g.nby) * unsigned(g.nbz);
   if (b >= nb || free_blocks[b]) return;
   const int bx = int(b % unsigned(g.nbx)), by = int((b / unsigned(g.nbx)) % unsigned(g.nby)),
             bz = int(b / (unsigned(g.nbx) * unsigned(g.nby)));
-  if (core::block_seen_empty(g, cam, pyr, p, bx, by, bz)) free_blocks[b] = 1;
+  if (core::block_seen_empty(g, cam, pyr, p, bx, by, bz)) free_blocks[b] = core::count_empty_view(empty_count[b], p);
 }
 
 __global__ void init_volume(Voxel* vox, std::size_t n) {

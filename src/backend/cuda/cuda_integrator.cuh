@@ -34,7 +34,8 @@ __global__ void init_volume(Voxel* vox, std::size_t n);
 __global__ void build_pyramid(const float* __restrict__ depth, const std::uint8_t* __restrict__ conf,
                               core::IntegrateParamsF p, core::DepthPyramidView pyr, float* __restrict__ out);
 __global__ void carve_blocks(core::BlockGridF g, core::CameraF cam, core::DepthPyramidView pyr,
-                             core::IntegrateParamsF p, std::uint8_t* __restrict__ free_blocks);
+                             core::IntegrateParamsF p, std::uint8_t* __restrict__ free_blocks,
+                             std::uint8_t* __restrict__ empty_count);
 
 /// Level sizes and offsets of the min-depth pyramid (as build_depth_pyramid lays it out).
 inline core::DepthPyramidView pyramid_layout(int w, int h) {
@@ -71,6 +72,8 @@ class CudaIntegrator final : public Integrator {
     SF_CUDA(cudaMemsetAsync(touched_.get(), 0, g.block_count(), stream_));
     free_.resize(g.block_count());
     SF_CUDA(cudaMemsetAsync(free_.get(), 0, g.block_count(), stream_));
+    empty_count_.resize(g.block_count());
+    SF_CUDA(cudaMemsetAsync(empty_count_.get(), 0, g.block_count(), stream_));
     SF_CUDA(cudaMemsetAsync(stamps_.get(), 0, g.block_count() * sizeof(unsigned), stream_));
     SF_CUDA(cudaMemsetAsync(updated_.get(), 0, sizeof(unsigned long long), stream_));
     int dev = 0;
@@ -133,7 +136,7 @@ class CudaIntegrator final : public Integrator {
       fa.T_wc[r * 4 + 3] = float(T.t[r]);
     }
     const float block_m = float(host_.geometry().voxel_size_m) * kBlockSide;
-    fa.samples = core::segment_samples(pf_.trunc_m, block_m);
+    fa.samples = core::segment_samples(core::segment_length(pf_), block_m);
     fa.stamp = ++frame_counter_;
     SF_CUDA(cudaMemsetAsync(counters_.get(), 0, sizeof(unsigned), stream_));
     dim3 tb(32, 8), gb((f.width + 31) / 32, (f.height + 7) / 8);
@@ -153,7 +156,7 @@ class CudaIntegrator final : public Integrator {
     SF_CUDA_LAUNCH("build_pyramid");
     pyr.data = pyramid_.get();
     const unsigned nb = unsigned(g.block_count());
-    carve_blocks<<<(nb + 127) / 128, 128, 0, stream_>>>(grid_, fa.cam, pyr, pf_, free_.get());
+    carve_blocks<<<(nb + 127) / 128, 128, 0, stream_>>>(grid_, fa.cam, pyr, pf_, free_.get(), empty_count_.get());
     SF_CUDA_LAUNCH("carve_blocks");
     dirty_ = true;
   }
@@ -190,7 +193,7 @@ class CudaIntegrator final : public Integrator {
   DeviceBuffer<float> depth_[2];
   DeviceBuffer<std::uint8_t> conf_[2];
   DeviceBuffer<Voxel> vox_;
-  DeviceBuffer<std::uint8_t> touched_, free_;
+  DeviceBuffer<std::uint8_t> touched_, free_, empty_count_;
   DeviceBuffer<float> pyramid_;
   DeviceBuffer<unsigned> stamps_, list_, counters_;
   DeviceBuffer<unsigned long long> updated_;
