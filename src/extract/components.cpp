@@ -70,17 +70,20 @@ CleanupCounts drop_small_components(Mesh& mesh, std::vector<std::uint8_t>& verte
   if (out.dropped == 0) return out;
 
   // Compact, preserving the order of the surviving vertices and triangles.
+  // In place: triangle i moves to slot k <= i, so no second triangle array is touched.
   std::vector<std::uint32_t> remap(V, kNone);
-  std::vector<std::array<std::uint32_t, 3>> tris;
-  tris.reserve(F);
+  auto& tris = mesh.triangles;
+  std::size_t k = 0;
   for (std::size_t i = 0; i < F; ++i) {
     if (!keep[tri_comp[i]]) {
       ++out.triangles_dropped;
       continue;
     }
-    tris.push_back(mesh.triangles[i]);
-    for (std::uint32_t v : mesh.triangles[i]) remap[v] = 0;
+    const std::array<std::uint32_t, 3> t = tris[i];
+    tris[k++] = t;
+    for (std::uint32_t v : t) remap[v] = 0;
   }
+  tris.resize(k);
   std::uint32_t n = 0;
   const bool has_normals = mesh.normals.size() == V;
   for (std::size_t v = 0; v < V; ++v) {
@@ -96,7 +99,6 @@ CleanupCounts drop_small_components(Mesh& mesh, std::vector<std::uint8_t>& verte
   vertex_flags.resize(n);
   for (auto& t : tris)
     for (auto& v : t) v = remap[v];
-  mesh.triangles = std::move(tris);
   return out;
 }
 

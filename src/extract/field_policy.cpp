@@ -58,45 +58,73 @@ std::uint32_t find_root(std::vector<std::uint32_t>& parent, std::uint32_t x) {
 /// Labels the 6-connected components of the voxels of one block with member[li] set (local
 /// index li = lx + 8 (ly + 8 lz), extents ex, ey, ez), in order of their first voxel.
 /// labels[li] gets the label or kNoLabel. Returns the count.
+///
+/// Works on runs: each 8-voxel row is a bit mask, split into runs of consecutive members
+/// (at most 4 per row); a run is joined to the runs it overlaps in the row below (y - 1) and
+/// the row behind (z - 1), the union keeping the smaller run. Runs are numbered in scan order,
+/// so a component's smallest run holds its first voxel and labels come out in the order of
+/// the components' first voxels, exactly as a voxel-by-voxel labelling numbers them.
 std::uint16_t label_block(const bool* member, int ex, int ey, int ez, std::uint16_t* labels) {
-  std::uint16_t parent[512];
-  auto lfind = [&](std::uint16_t x) {
+  constexpr int kMaxRuns = 64 * 4;
+  std::uint8_t run_bits[kMaxRuns];
+  std::uint16_t parent[kMaxRuns];
+  std::uint16_t run_label[kMaxRuns];
+  std::uint16_t row_begin[64], row_end[64];
+  auto rfind = [&](std::uint16_t x) {
     while (parent[x] != x) {
       parent[x] = parent[parent[x]];
       x = parent[x];
     }
     return x;
   };
-  auto lunite = [&](std::uint16_t a, std::uint16_t c) {
-    a = lfind(a);
-    c = lfind(c);
+  auto runite = [&](std::uint16_t a, std::uint16_t c) {
+    a = rfind(a);
+    c = rfind(c);
     if (a < c)
       parent[c] = a;
     else if (c < a)
       parent[a] = c;
   };
+  auto join_row = [&](std::uint16_t r, unsigned bits, int other_row) {
+    for (std::uint16_t q = row_begin[other_row]; q < row_end[other_row]; ++q)
+      if (run_bits[q] & bits) runite(r, q);
+  };
+  std::uint16_t nr = 0;
   for (int z = 0; z < ez; ++z)
-    for (int y = 0; y < ey; ++y)
-      for (int x = 0; x < ex; ++x) {
-        const auto li = std::uint16_t(x + kB * (y + kB * z));
-        if (!member[li]) continue;
-        parent[li] = li;
-        if (x > 0 && member[li - 1]) lunite(li, std::uint16_t(li - 1));
-        if (y > 0 && member[li - kB]) lunite(li, std::uint16_t(li - kB));
-        if (z > 0 && member[li - kB * kB]) lunite(li, std::uint16_t(li - kB * kB));
+    for (int y = 0; y < ey; ++y) {
+      const int row = y + kB * z;
+      const bool* mrow = member + kB * row;
+      unsigned m = 0;
+      for (int x = 0; x < ex; ++x) m |= unsigned(mrow[x]) << x;
+      row_begin[row] = nr;
+      while (m) {
+        const unsigned low = m & (0u - m);
+        const unsigned run = m & ~(m + low);
+        m &= ~run;
+        parent[nr] = nr;
+        run_bits[nr] = std::uint8_t(run);
+        if (y > 0) join_row(nr, run, row - 1);    // row (y - 1, z)
+        if (z > 0) join_row(nr, run, row - kB);   // row (y, z - 1)
+        ++nr;
       }
-  std::uint16_t root_label[512];
+      row_end[row] = nr;
+    }
   std::fill(labels, labels + 512, kNoLabel);
   std::uint16_t n = 0;
   for (int z = 0; z < ez; ++z)
-    for (int y = 0; y < ey; ++y)
-      for (int x = 0; x < ex; ++x) {
-        const int li = x + kB * (y + kB * z);
-        if (!member[li]) continue;
-        const std::uint16_t root = lfind(std::uint16_t(li));
-        if (root == li) root_label[root] = n++;  // a root is its component's first voxel
-        labels[li] = root_label[root];
+    for (int y = 0; y < ey; ++y) {
+      const int row = y + kB * z;
+      for (std::uint16_t r = row_begin[row]; r < row_end[row]; ++r) {
+        const std::uint16_t root = rfind(r);
+        run_label[r] = root == r ? n++ : run_label[root];
+        unsigned bits = run_bits[r];
+        while (bits) {
+          const int x = __builtin_ctz(bits);
+          bits &= bits - 1;
+          labels[x + kB * row] = run_label[r];
+        }
       }
+    }
   return n;
 }
 
@@ -230,17 +258,21 @@ FilledField::FilledField(const TsdfVolume& volume, float min_weight)
     }
     int x0, y0, z0, x1, y1, z1;
     grid_.extents(b, x0, y0, z0, x1, y1, z1);
-    int unobserved = 0, obs_in = 0, obs_out = 0;
+    // Branch-free, with the settings in locals (no reloads through the lambda's captures).
+    const bool all_obs = all_observed;
+    const float min_w = min_weight;
+    int unobserved = 0;
+    unsigned obs_in = 0, obs_out = 0;
     for (int z = z0; z < z1; ++z)
       for (int y = y0; y < y1; ++y) {
         const Voxel* row = vox + vindex(0, y, z);
-        for (int x = x0; x < x1; ++x) {  // branch-free: vectorises
-          const Voxel v = row[x];
-          const int obs = is_observed(v) ? 1 : 0;
-          const int in = v.tsdf < 0.0f ? 1 : 0;
-          unobserved += 1 - obs;
+        for (int x = x0; x < x1; ++x) {
+          const float t = row[x].tsdf, w = row[x].weight;
+          const unsigned obs = unsigned(t == t) & (unsigned(all_obs) | unsigned(w >= min_w));
+          const unsigned in = unsigned(t < 0.0f);
+          unobserved += int(obs ^ 1u);
           obs_in |= obs & in;
-          obs_out |= obs & (1 - in);
+          obs_out |= obs & (in ^ 1u);
         }
       }
     B.has_inside = std::uint8_t(obs_in);
@@ -259,7 +291,6 @@ FilledField::FilledField(const TsdfVolume& volume, float min_weight)
       kinds[b] = 2;
     }
   });
-
   // ---- 2. Components of unobserved voxels.
   unobserved_.build(grid_, std::move(kinds), [&](std::size_t b, bool* member) {
     int x0, y0, z0, x1, y1, z1;
@@ -269,7 +300,6 @@ FilledField::FilledField(const TsdfVolume& volume, float min_weight)
         for (int x = x0; x < x1; ++x)
           member[(x - x0) + kB * ((y - y0) + kB * (z - z0))] = !is_observed(vox[vindex(x, y, z)]);
   });
-
   // ---- 3. Votes, per block for its own nodes (parallel): each face between a member voxel and
   // an observed voxel or the volume's boundary.
   const std::uint32_t n_nodes = unobserved_.node_count();
@@ -341,7 +371,6 @@ FilledField::FilledField(const TsdfVolume& volume, float min_weight)
             }
         }
   });
-
   // ---- 4. Each component's sign from its summed votes (ties: outside).
   std::vector<std::int64_t> sum_in(n_nodes, 0), sum_out(n_nodes, 0);
   for (std::uint32_t n = 0; n < n_nodes; ++n) {
@@ -361,7 +390,6 @@ FilledField::FilledField(const TsdfVolume& volume, float min_weight)
   for (std::size_t b = 0; b < nb; ++b)
     for (std::uint32_t n = unobserved_.node_begin(b); n < unobserved_.node_end(b); ++n)
       (node_value_[n] < 0 ? blocks_[b].has_inside : blocks_[b].has_outside) = 1;
-
   // ---- 5. Enclosed voids: components of outside voxels that do not reach the boundary.
   std::vector<std::uint8_t> out_kinds(nb, 0);
   for (std::size_t b = 0; b < nb; ++b)
@@ -415,16 +443,27 @@ FilledField::FilledField(const TsdfVolume& volume, float min_weight)
 }
 
 void FilledField::gather(int x0, int y0, int z0, int sx, int sy, int sz, float* value, std::uint8_t* unobserved,
-                         bool fill_voids) const {
-  const std::size_t total = std::size_t(sx) * sy * sz;
-  std::fill(value, value + total, 1.0f);
-  std::fill(unobserved, unobserved + total, std::uint8_t(0));
+                         bool fill_voids, int row_stride, int plane_stride) const {
+  if (row_stride <= 0) row_stride = sx;
+  if (plane_stride <= 0) plane_stride = row_stride * sy;
   const int lo[3] = {std::max(x0, 0), std::max(y0, 0), std::max(z0, 0)};
   const int hi[3] = {std::min(x0 + sx, grid_.nx), std::min(y0 + sy, grid_.ny), std::min(z0 + sz, grid_.nz)};
+  // Every in-volume sample is written below; only a box reaching past the volume needs the
+  // padding value (+1, observed) written first.
+  if (lo[0] != x0 || lo[1] != y0 || lo[2] != z0 || hi[0] != x0 + sx || hi[1] != y0 + sy || hi[2] != z0 + sz) {
+    for (int z = 0; z < sz; ++z)
+      for (int y = 0; y < sy; ++y) {
+        const std::size_t o = std::size_t(row_stride) * y + std::size_t(plane_stride) * z;
+        std::fill(value + o, value + o + sx, 1.0f);
+        std::fill(unobserved + o, unobserved + o + sx, std::uint8_t(0));
+      }
+  }
   if (lo[0] >= hi[0] || lo[1] >= hi[1] || lo[2] >= hi[2]) return;
   const int nx = grid_.nx, ny = grid_.ny;
   const Voxel* vox = volume_.data();
-  // One sub-box per voxel block overlapping the box.
+  const bool all_observed = all_observed_;
+  const float min_weight = min_weight_;
+  // One sub-box per voxel block overlapping the box; the block's kind is decided once.
   for (int kb = lo[2] / kB; kb * kB < hi[2]; ++kb)
     for (int jb = lo[1] / kB; jb * kB < hi[1]; ++jb)
       for (int ib = lo[0] / kB; ib * kB < hi[0]; ++ib) {
@@ -434,56 +473,84 @@ void FilledField::gather(int x0, int y0, int z0, int sx, int sy, int sz, float* 
         const int ay = std::max(lo[1], jb * kB), by = std::min(hi[1], jb * kB + kB);
         const int az = std::max(lo[2], kb * kB), bz = std::min(hi[2], kb * kB + kB);
         const int w = bx - ax;
-        for (int z = az; z < bz; ++z)
-          for (int y = ay; y < by; ++y) {
-            const std::size_t o = std::size_t(ax - x0) + std::size_t(sx) * (std::size_t(y - y0) + std::size_t(sy) * (z - z0));
-            float* dv = value + o;
-            std::uint8_t* du = unobserved + o;
-            const Voxel* row = vox + std::size_t(nx) * (std::size_t(y) + std::size_t(ny) * z);
-            switch (B.kind) {
-              case BlockKind::outside_constant: break;  // already +1, observed
-              case BlockKind::free_observed:
-                for (int i = 0; i < w; ++i) {
-                  const Voxel& v = row[ax + i];
-                  if (v.tsdf == v.tsdf && (all_observed_ || v.weight >= min_weight_)) dv[i] = clamp_tsdf(v.tsdf);
-                }
-                break;
-              case BlockKind::unobserved: {
-                const float v = node_value_[unobserved_.node_begin(b)];
-                for (int i = 0; i < w; ++i) {
-                  dv[i] = v;
+        auto rows = [&](auto&& body) {
+          for (int z = az; z < bz; ++z)
+            for (int y = ay; y < by; ++y) {
+              const std::size_t o = std::size_t(ax - x0) + std::size_t(row_stride) * std::size_t(y - y0) +
+                                    std::size_t(plane_stride) * std::size_t(z - z0);
+              body(value + o, unobserved + o, vox + std::size_t(nx) * (std::size_t(y) + std::size_t(ny) * z) + ax, y,
+                   z);
+            }
+        };
+        switch (B.kind) {
+          case BlockKind::outside_constant:
+            rows([&](float* dv, std::uint8_t* du, const Voxel*, int, int) {
+              for (int i = 0; i < w; ++i) {
+                dv[i] = 1.0f;
+                du[i] = 0;
+              }
+            });
+            break;
+          case BlockKind::free_observed:
+            rows([&](float* dv, std::uint8_t* du, const Voxel* row, int, int) {
+              for (int i = 0; i < w; ++i) {
+                const Voxel v = row[i];
+                const bool obs = v.tsdf == v.tsdf && (all_observed || v.weight >= min_weight);
+                dv[i] = obs ? clamp_tsdf(v.tsdf) : 1.0f;
+                du[i] = 0;
+              }
+            });
+            break;
+          case BlockKind::unobserved: {
+            const float v = node_value_[unobserved_.node_begin(b)];
+            rows([&](float* dv, std::uint8_t* du, const Voxel*, int, int) {
+              for (int i = 0; i < w; ++i) {
+                dv[i] = v;
+                du[i] = 1;
+              }
+            });
+            break;
+          }
+          case BlockKind::observed:
+            rows([&](float* dv, std::uint8_t* du, const Voxel* row, int, int) {
+              for (int i = 0; i < w; ++i) {
+                dv[i] = clamp_tsdf(row[i].tsdf);
+                du[i] = 0;
+              }
+            });
+            break;
+          case BlockKind::mixed: {
+            const std::uint16_t* labels = unobserved_.labels(b);
+            const std::uint32_t base = unobserved_.node_begin(b);
+            rows([&](float* dv, std::uint8_t* du, const Voxel* row, int y, int z) {
+              const std::uint16_t* lab = labels + kB * ((y & 7) + kB * (z & 7));
+              for (int i = 0; i < w; ++i) {
+                const std::uint16_t l = lab[(ax + i) & 7];
+                if (l == kNoLabel) {
+                  dv[i] = clamp_tsdf(row[i].tsdf);
+                  du[i] = 0;
+                } else {
+                  dv[i] = node_value_[base + l];
                   du[i] = 1;
                 }
-                break;
               }
-              case BlockKind::observed:
-                for (int i = 0; i < w; ++i) dv[i] = clamp_tsdf(row[ax + i].tsdf);
-                break;
-              case BlockKind::mixed: {
-                const std::uint16_t* lab = unobserved_.labels(b) + kB * ((y & 7) + kB * (z & 7));
-                const std::uint32_t base = unobserved_.node_begin(b);
-                for (int i = 0; i < w; ++i) {
-                  const std::uint16_t l = lab[(ax + i) & 7];
-                  if (l == kNoLabel) {
-                    dv[i] = clamp_tsdf(row[ax + i].tsdf);
-                  } else {
-                    dv[i] = node_value_[base + l];
-                    du[i] = 1;
-                  }
-                }
-                break;
-              }
-            }
-            if (fill_voids && B.has_void) {
-              const bool whole = outside_.kind(b) == 1;
-              const std::uint16_t* lab = whole ? nullptr : outside_.labels(b) + kB * ((y & 7) + kB * (z & 7));
-              for (int i = 0; i < w; ++i) {
-                if (dv[i] < 0.0f) continue;
-                const std::uint32_t node = outside_.node_begin(b) + (whole ? 0u : lab[(ax + i) & 7]);
-                if (void_node_[node]) dv[i] = -1.0f;
-              }
-            }
+            });
+            break;
           }
+        }
+        if (fill_voids && B.has_void) {
+          const bool whole = outside_.kind(b) == 1;
+          const std::uint16_t* labels = whole ? nullptr : outside_.labels(b);
+          const std::uint32_t base = outside_.node_begin(b);
+          rows([&](float* dv, std::uint8_t*, const Voxel*, int y, int z) {
+            const std::uint16_t* lab = whole ? nullptr : labels + kB * ((y & 7) + kB * (z & 7));
+            for (int i = 0; i < w; ++i) {
+              if (dv[i] < 0.0f) continue;
+              const std::uint32_t node = base + (whole ? 0u : lab[(ax + i) & 7]);
+              if (void_node_[node]) dv[i] = -1.0f;
+            }
+          });
+        }
       }
 }
 

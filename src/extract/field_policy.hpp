@@ -2,6 +2,7 @@
 // The scalar field Marching Cubes contours: the TSDF where it was observed, a sign chosen by
 // the unobserved-space policy elsewhere, enclosed voids filled (field_policy.cpp explains
 // both), and +1 in a virtual padding layer around the volume.
+#include <algorithm>
 #include <cstddef>
 #include <cstdint>
 #include <vector>
@@ -93,8 +94,11 @@ class FilledField {
   /// Filled values of the box of voxels [x0, x0 + sx) x [y0, y0 + sy) x [z0, z0 + sz), in voxel
   /// (not padded) indices, x fastest; any position outside the volume is padding (+1,
   /// observed). `unobserved` gets 1 for unobserved voxels, 0 otherwise.
-  void gather_box(int x0, int y0, int z0, int sx, int sy, int sz, float* value, std::uint8_t* unobserved) const {
-    gather(x0, y0, z0, sx, sy, sz, value, unobserved, true);
+  /// `row_stride` and `plane_stride` (in samples, 0 = sx and sx * sy) place sample (i, j, k)
+  /// of the box at value[i + row_stride j + plane_stride k].
+  void gather_box(int x0, int y0, int z0, int sx, int sy, int sz, float* value, std::uint8_t* unobserved,
+                  int row_stride = 0, int plane_stride = 0) const {
+    gather(x0, y0, z0, sx, sy, sz, value, unobserved, true, row_stride, plane_stride);
   }
 
   bool any_inside() const { return any_inside_; }
@@ -118,10 +122,12 @@ class FilledField {
   std::size_t components_ = 0, components_inside_ = 0, voids_filled_ = 0;
 
   void gather(int x0, int y0, int z0, int sx, int sy, int sz, float* value, std::uint8_t* unobserved,
-              bool fill_voids) const;
+              bool fill_voids, int row_stride = 0, int plane_stride = 0) const;
 };
 
 /// Clamp of an observed tsdf to [-1, 1] (infinities included).
-inline float clamp_tsdf(float t) { return t < -1.0f ? -1.0f : (t > 1.0f ? 1.0f : t); }
+/// Written as min(max()) so that it compiles to branch-free maxss / minss: the same result as
+/// `t < -1 ? -1 : (t > 1 ? 1 : t)` for every input (NaN and -0 pass through unchanged).
+inline float clamp_tsdf(float t) { return std::min(std::max(t, -1.0f), 1.0f); }
 
 }  // namespace scanforge::extract_detail

@@ -34,11 +34,13 @@
 // enclosed voids and flags, per 8^3 voxel block, whether the filled field has inside and
 // outside values; only 8^3 blocks of cells whose corners can differ in sign are visited, the
 // rest is skipped without reading a voxel. (2) Count, per active block in parallel: gather the
-// block's 11^3 filled samples, classify its cells (configuration, face decisions, case), and
-// count vertices and triangles; the block keeps the first vertex of each cell on its low faces,
+// block's 9^3 corner samples, find the cells with surface from per-row inside bit masks (four
+// row masks decide a row of 8 cells), classify only those (configuration, face decisions over
+// the table's list of ambiguous faces, case), and count vertices and triangles; the block keeps the first vertex of each cell on its low faces,
 // which is all that cells of other blocks refer to. (3) Scan: exclusive prefix sums over the
 // active blocks in block order give each block's first vertex and triangle. (4) Emit, per
-// active block in parallel: gather and classify again and write vertices and triangles straight
+// active block in parallel: gather again (11^3 with the gradient layer when normals are
+// wanted, else 9^3) and write vertices and triangles straight
 // into the mesh; a vertex owned by a cell of a following block is found from that block's first
 // vertex and low-face table. Output order is block order, then cell order, then table order:
 // the same bytes for any number of threads. (5) Small components are dropped (components.cpp)
@@ -46,7 +48,10 @@
 #include <oneapi/tbb/blocked_range.h>
 #include <oneapi/tbb/parallel_for.h>
 
+#include <sys/mman.h>
+
 #include <cmath>
+#include <cstdint>
 #include <cstring>
 #include <limits>
 #include <string>
@@ -75,6 +80,24 @@ constexpr std::uint8_t kFlagUnobserved = 1;  // the edge has an unobserved end
 constexpr int kFlagBoxShift = 1;             // bits 1..3: box face + 1 of a padding edge
 constexpr std::uint8_t kFlagBoxMask = 7 << kFlagBoxShift;
 constexpr std::uint8_t kFlagNoGradient = 1 << 4;  // normal must come from the triangles
+
+/// v.resize(n), asking the kernel for transparent huge pages first when the array is large:
+/// the output arrays are written once right after allocation, and on a virtual machine one
+/// page fault per 4 KiB page was a measurable share of the extraction (perf: ~5%).
+template <class T>
+void resize_fresh(std::vector<T>& v, std::size_t n) {
+  v.reserve(n);
+#ifdef MADV_HUGEPAGE
+  constexpr std::uintptr_t kHuge = std::uintptr_t(2) << 20;
+  const std::size_t bytes = n * sizeof(T);
+  if (bytes >= 2 * kHuge) {
+    const auto begin = reinterpret_cast<std::uintptr_t>(v.data());
+    const std::uintptr_t a = (begin + kHuge - 1) & ~(kHuge - 1), e = (begin + bytes) & ~(kHuge - 1);
+    if (e > a) (void)madvise(reinterpret_cast<void*>(a), e - a, MADV_HUGEPAGE);  // advice only
+  }
+#endif
+  v.resize(n);
+}
 
 /// Index of a cell with some local coordinate 0 among the block's low-face cells.
 inline int face_cell_index(int lx, int ly, int lz) {
@@ -115,33 +138,59 @@ inline int corner_offset(int c) { return (c & 1) + ((c >> 1) & 1) * kG + ((c >> 
 constexpr int kStride[3] = {1, kG, kG * kG};
 
 /// Gathers the block's samples: sample l per axis is padded voxel b0 - 1 + l, i.e. voxel
-/// b0 - 2 + l.
-void gather_block(const Context& ctx, int bx, int by, int bz, BlockScratch& s) {
+/// b0 - 2 + l. The cells' corners are samples 1..9; the outer layers (0 and 10) are read only
+/// for the gradients (`with_gradient_layer`) and are left unset otherwise.
+void gather_block(const Context& ctx, int bx, int by, int bz, BlockScratch& s, bool with_gradient_layer) {
   const int n[3] = {ctx.field.nx(), ctx.field.ny(), ctx.field.nz()};
   s.b0[0] = bx * kCB;
   s.b0[1] = by * kCB;
   s.b0[2] = bz * kCB;
   for (int a = 0; a < 3; ++a) s.ncell[a] = std::min(kCB, n[a] + 1 - s.b0[a]);
-  ctx.field.gather_box(s.b0[0] - 2, s.b0[1] - 2, s.b0[2] - 2, kG, kG, kG, s.val, s.unobs);
+  if (with_gradient_layer) {
+    ctx.field.gather_box(s.b0[0] - 2, s.b0[1] - 2, s.b0[2] - 2, kG, kG, kG, s.val, s.unobs);
+  } else {
+    const int o = 1 + kG + kG * kG;
+    ctx.field.gather_box(s.b0[0] - 1, s.b0[1] - 1, s.b0[2] - 1, kCB + 1, kCB + 1, kCB + 1, s.val + o, s.unobs + o, kG,
+                         kG * kG);
+  }
 }
 
 /// Count pass for one block: classifies its cells (configuration, face decisions) and counts
 /// vertices (owned edges, then centres) and triangles in cell order.
 void count_block(const Context& ctx, BlockCount& c, BlockScratch& s) {
-  gather_block(ctx, c.bx, c.by, c.bz, s);
+  gather_block(ctx, c.bx, c.by, c.bz, s, false);
   std::uint32_t nv = 0, nt = 0;
   std::size_t ambiguous = 0;
   float v[8];
   std::fill(s.cell_vertex, s.cell_vertex + kCells, std::uint16_t(0));
   std::fill(s.cell_mask, s.cell_mask + kCells, std::uint8_t(0));
   c.surface_cells.clear();
+  // Inside bits of the corner samples, one 9-bit row mask per (y, z) sample row: a cell has
+  // surface iff its eight corners are neither all outside nor all inside, which four row masks
+  // decide for a whole row of cells at once.
+  std::uint16_t inside[kCB + 1][kCB + 1];
+  for (int z = 0; z <= kCB; ++z)
+    for (int y = 0; y <= kCB; ++y) {
+      const float* r = s.val + (y + 1) * kG + (z + 1) * kG * kG + 1;
+      unsigned m = 0;
+      for (int x = 0; x <= kCB; ++x) m |= unsigned(mc::is_inside(r[x])) << x;
+      inside[z][y] = std::uint16_t(m);
+    }
+  const unsigned row_cells = (1u << s.ncell[0]) - 1u;
   for (int lz = 0; lz < s.ncell[2]; ++lz)
     for (int ly = 0; ly < s.ncell[1]; ++ly) {
+      const unsigned m00 = inside[lz][ly], m10 = inside[lz][ly + 1], m01 = inside[lz + 1][ly],
+                     m11 = inside[lz + 1][ly + 1];
+      const unsigned any = m00 | m10 | m01 | m11, all = m00 & m10 & m01 & m11;
+      unsigned surf = (any | (any >> 1)) & ~(all & (all >> 1)) & row_cells;
+      if (!surf) continue;
       const float* r00 = s.val + (ly + 1) * kG + (lz + 1) * kG * kG + 1;
       const float* r10 = r00 + kG;
       const float* r01 = r00 + kG * kG;
       const float* r11 = r01 + kG;
-      for (int lx = 0; lx < s.ncell[0]; ++lx) {
+      while (surf) {
+        const int lx = __builtin_ctz(surf);
+        surf &= surf - 1;
         const int ci = lx + kCB * (ly + kCB * lz);
         s.cell_vertex[ci] = std::uint16_t(nv);
         v[0] = r00[lx];
@@ -153,10 +202,17 @@ void count_block(const Context& ctx, BlockCount& c, BlockScratch& s) {
         v[6] = r11[lx];
         v[7] = r11[lx + 1];
         const unsigned config = mc::cell_config(v);
-        if (config == 0 || config == 255) continue;
-        int namb = 0, nlow = 0;
-        const unsigned bits = mc::face_decision_bits(config, v, namb, nlow);
-        ambiguous += std::size_t(nlow);
+        // The face decisions of mc::face_decision_bits, over the table's list of the
+        // configuration's ambiguous faces (increasing index, as there) instead of all six.
+        unsigned bits = 0;
+        const int namb = ctx.tables.ambiguous_count[config];
+        for (int i = 0; i < namb; ++i) {
+          const int f = ctx.tables.ambiguous_faces[config][i];
+          const bool joined = mc::face_inside_connected(v[mc::face_corner(f, 0)], v[mc::face_corner(f, 1)],
+                                                        v[mc::face_corner(f, 2)], v[mc::face_corner(f, 3)]);
+          bits |= unsigned(joined) << i;
+          ambiguous += mc::face_side(f) == 0 ? 1u : 0u;
+        }
         const mc::Case& cs = ctx.tables.cases[ctx.tables.case_base[config] + bits];
         const unsigned mask = mc::owned_edge_mask(config);
         s.cell_mask[ci] = std::uint8_t(mask);
@@ -226,7 +282,7 @@ struct Output {
 /// Emit pass for active block `rank`: writes its vertices and triangles into the mesh.
 void emit_block(const Context& ctx, const Output& out, std::size_t rank, BlockScratch& s) {
   const BlockCount& bc = out.counts[rank];
-  gather_block(ctx, bc.bx, bc.by, bc.bz, s);
+  gather_block(ctx, bc.bx, bc.by, bc.bz, s, ctx.normals);
   // Per-cell vertex offsets and owned-edge masks, rebuilt from the surface cells.
   std::fill(s.cell_vertex, s.cell_vertex + kCells, std::uint16_t(0));
   std::fill(s.cell_mask, s.cell_mask + kCells, std::uint8_t(0));
@@ -391,7 +447,6 @@ ExtractResult extract_surface_cpu(const TsdfVolume& volume, const ExtractParams&
           counts[r].bz = bz;
         }
   }
-
   // Count.
   const Context ctx{field, g, tables, params.compute_normals};
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, counts.size(), 1), [&](const tbb::blocked_range<std::size_t>& r) {
@@ -400,7 +455,6 @@ ExtractResult extract_surface_cpu(const TsdfVolume& volume, const ExtractParams&
       count_block(ctx, counts[i], s);
     }
   });
-
   // Scan.
   std::vector<std::uint64_t> vbase(counts.size() + 1, 0), tbase(counts.size() + 1, 0);
   ExtractStats stats;
@@ -414,14 +468,14 @@ ExtractResult extract_surface_cpu(const TsdfVolume& volume, const ExtractParams&
       tbase.back() >= std::numeric_limits<std::uint32_t>::max())
     throw Error(ErrorKind::limit_exceeded,
                 "extract: the surface has more than 2^32 vertices or triangles; use a larger voxel size");
-
   // Emit.
   ExtractResult result;
   Mesh& mesh = result.mesh;
-  mesh.positions.resize(vbase.back());
-  if (params.compute_normals) mesh.normals.resize(vbase.back());
-  mesh.triangles.resize(tbase.back());
-  std::vector<std::uint8_t> vflags(vbase.back());
+  resize_fresh(mesh.positions, vbase.back());
+  if (params.compute_normals) resize_fresh(mesh.normals, vbase.back());
+  resize_fresh(mesh.triangles, tbase.back());
+  std::vector<std::uint8_t> vflags;
+  resize_fresh(vflags, vbase.back());
   const Output out{mesh, vflags, counts, vbase, tbase, active_rank, {ncb[0], ncb[1], ncb[2]}};
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, counts.size(), 1), [&](const tbb::blocked_range<std::size_t>& r) {
     BlockScratch s;
@@ -449,7 +503,6 @@ ExtractResult extract_surface_cpu(const TsdfVolume& volume, const ExtractParams&
       }
     }
   }
-
   // Cleanup and statistics.
   const CleanupCounts cc = drop_small_components(mesh, vflags, params);
   stats.components_kept = cc.kept;

@@ -1,0 +1,94 @@
+// Extraction micro-benchmark (issue 6): loads a saved volume once, then runs the CPU
+// extractor N times in one process and prints the min / median wall time and a fingerprint
+// (FNV-1a 64) of the mesh arrays, so that a change to src/extract can be timed without
+// process start-up and .npy decoding, and checked to give the same bytes.
+//
+//   extract_micro V.npy [--repeats N] [--threads N] [--no-normals] [--keep-all] [--dump FILE]
+//
+// --dump writes the raw arrays (positions, normals, triangles) for a byte-exact comparison.
+// Built by bench/cpu/run.sh against the static libraries of the ScanForge build (see there);
+// not part of the CMake build.
+#include <oneapi/tbb/global_control.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdint>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <fstream>
+#include <string>
+#include <vector>
+
+#include "scanforge/error.hpp"
+#include "scanforge/extract.hpp"
+#include "scanforge/volume.hpp"
+
+namespace {
+std::uint64_t fnv(const void* data, std::size_t n, std::uint64_t h) {
+  const auto* p = static_cast<const unsigned char*>(data);
+  for (std::size_t i = 0; i < n; ++i) {
+    h ^= p[i];
+    h *= 1099511628211ull;
+  }
+  return h;
+}
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 2) {
+    std::fprintf(stderr, "usage: extract_micro V.npy [--repeats N] [--threads N] [--no-normals] [--keep-all] [--dump FILE]\n");
+    return 2;
+  }
+  std::string vol_path = argv[1], dump;
+  int repeats = 10, threads = 0;
+  scanforge::ExtractParams params;
+  for (int i = 2; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--repeats" && i + 1 < argc) repeats = std::atoi(argv[++i]);
+    else if (a == "--threads" && i + 1 < argc) threads = std::atoi(argv[++i]);
+    else if (a == "--no-normals") params.compute_normals = false;
+    else if (a == "--keep-all") params.keep_all = true;
+    else if (a == "--dump" && i + 1 < argc) dump = argv[++i];
+    else {
+      std::fprintf(stderr, "extract_micro: unknown argument %s\n", a.c_str());
+      return 2;
+    }
+  }
+  if (repeats < 1) repeats = 1;
+  std::unique_ptr<tbb::global_control> gc;
+  if (threads > 0) gc = std::make_unique<tbb::global_control>(tbb::global_control::max_allowed_parallelism, threads);
+  try {
+    const scanforge::TsdfVolume vol = scanforge::load_volume(vol_path);
+    std::vector<double> t;
+    scanforge::ExtractResult r;
+    for (int i = 0; i < repeats; ++i) {
+      const auto t0 = std::chrono::steady_clock::now();
+      r = scanforge::extract_surface(vol, params, scanforge::Device::cpu);
+      t.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+    }
+    std::vector<double> s = t;
+    std::sort(s.begin(), s.end());
+    std::uint64_t h = 1469598103934665603ull;
+    const auto& m = r.mesh;
+    h = fnv(m.positions.data(), m.positions.size() * sizeof(m.positions[0]), h);
+    h = fnv(m.normals.data(), m.normals.size() * sizeof(m.normals[0]), h);
+    h = fnv(m.triangles.data(), m.triangles.size() * sizeof(m.triangles[0]), h);
+    std::printf("extract_micro %s: %zu vertices %zu triangles; first %.2f ms; min %.2f ms median %.2f ms (%d runs); "
+                "fnv %016llx; area %.9g unobserved %.9g box %.9g ambiguous %zu kept %zu dropped %zu\n",
+                vol_path.c_str(), m.positions.size(), m.triangles.size(), 1e3 * t.front(), 1e3 * s.front(), 1e3 * s[s.size() / 2],
+                repeats, (unsigned long long)h, r.stats.area_m2, r.stats.area_closed_unobserved_m2,
+                r.stats.area_closed_box_m2, r.stats.ambiguous_faces, r.stats.components_kept,
+                r.stats.components_dropped);
+    if (!dump.empty()) {
+      std::ofstream out(dump, std::ios::binary);
+      out.write(reinterpret_cast<const char*>(m.positions.data()), std::streamsize(m.positions.size() * 12));
+      out.write(reinterpret_cast<const char*>(m.normals.data()), std::streamsize(m.normals.size() * 12));
+      out.write(reinterpret_cast<const char*>(m.triangles.data()), std::streamsize(m.triangles.size() * 12));
+    }
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "extract_micro: %s\n", e.what());
+    return 1;
+  }
+  return 0;
+}
