@@ -89,6 +89,25 @@ inline Mat3d quat_to_matrix(double qx, double qy, double qz, double qw) {
   return R;
 }
 
+/// Rotation about an axis-angle vector (radians; its length is the angle), Rodrigues' formula.
+inline Mat3d rotation_from_vector(Vec3d r) {
+  const double angle = norm(r);
+  Mat3d R;
+  if (!(angle > 0)) return R;
+  const Vec3d a = r * (1.0 / angle);
+  const double c = std::cos(angle), s = std::sin(angle), C = 1 - c;
+  R.m[0][0] = c + a.x * a.x * C;
+  R.m[0][1] = a.x * a.y * C - a.z * s;
+  R.m[0][2] = a.x * a.z * C + a.y * s;
+  R.m[1][0] = a.y * a.x * C + a.z * s;
+  R.m[1][1] = c + a.y * a.y * C;
+  R.m[1][2] = a.y * a.z * C - a.x * s;
+  R.m[2][0] = a.z * a.x * C - a.y * s;
+  R.m[2][1] = a.z * a.y * C + a.x * s;
+  R.m[2][2] = c + a.z * a.z * C;
+  return R;
+}
+
 /// Axis-aligned box in world coordinates (metres).
 struct Box3d {
   Vec3d min, max;

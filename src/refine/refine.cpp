@@ -13,6 +13,7 @@
 // space, half-voxel steps near the surface) to the first confident + to - crossing: the depth
 // the model predicts. Residuals (measured minus predicted) give the frame's own robust spread
 // (median and MAD), so a frame that is noisier overall is judged by its own standard.
+#include "util/chebyshev.hpp"
 #include "refine/refine.hpp"
 
 #include <tbb/blocked_range.h>
@@ -34,23 +35,6 @@ namespace {
 
 constexpr double kPi = 3.14159265358979323846;
 
-Mat3d rodrigues(Vec3d r) {
-  const double a = norm(r);
-  Mat3d R;
-  if (!(a > 0)) return R;
-  const Vec3d k = r * (1.0 / a);
-  const double c = std::cos(a), s = std::sin(a), C = 1 - c;
-  R.m[0][0] = c + k.x * k.x * C;
-  R.m[0][1] = k.x * k.y * C - k.z * s;
-  R.m[0][2] = k.x * k.z * C + k.y * s;
-  R.m[1][0] = k.y * k.x * C + k.z * s;
-  R.m[1][1] = c + k.y * k.y * C;
-  R.m[1][2] = k.y * k.z * C - k.x * s;
-  R.m[2][0] = k.z * k.x * C - k.y * s;
-  R.m[2][1] = k.z * k.y * C + k.x * s;
-  R.m[2][2] = c + k.z * k.z * C;
-  return R;
-}
 
 double rotation_angle(const Mat3d& R) {
   const double c = std::clamp((R.m[0][0] + R.m[1][1] + R.m[2][2] - 1) / 2, -1.0, 1.0);
@@ -234,7 +218,7 @@ PoseRefineResult refine_pose(const TsdfSampler& model, const Frame& f, const Rig
     for (int a = 0; a < 6; ++a) rhs[a] = -g[a];
     if (!solve6(H, rhs, x)) break;
     const Vec3d w{x[0] / L, x[1] / L, x[2] / L}, t{x[3], x[4], x[5]};
-    const Mat3d dR = rodrigues(w);
+    const Mat3d dR = rotation_from_vector(w);
     T.R = dR * T.R;
     T.t = pivot + dR * (T.t - pivot) + t;
     res.T_world_camera = T;
@@ -357,28 +341,7 @@ std::size_t drop_depth_edges(Frame& f, int radius) {
         }
       }
     }
-  for (int y = 0; y < h; ++y)  // chamfer passes: Chebyshev distance
-    for (int x = 0; x < w; ++x) {
-      int& d = dist[std::size_t(y) * w + x];
-      if (x > 0) d = std::min(d, dist[std::size_t(y) * w + x - 1] + 1);
-      if (y > 0) {
-        const std::size_t up = std::size_t(y - 1) * w + x;
-        d = std::min(d, dist[up] + 1);
-        if (x > 0) d = std::min(d, dist[up - 1] + 1);
-        if (x + 1 < w) d = std::min(d, dist[up + 1] + 1);
-      }
-    }
-  for (int y = h - 1; y >= 0; --y)
-    for (int x = w - 1; x >= 0; --x) {
-      int& d = dist[std::size_t(y) * w + x];
-      if (x + 1 < w) d = std::min(d, dist[std::size_t(y) * w + x + 1] + 1);
-      if (y + 1 < h) {
-        const std::size_t dn = std::size_t(y + 1) * w + x;
-        d = std::min(d, dist[dn] + 1);
-        if (x > 0) d = std::min(d, dist[dn - 1] + 1);
-        if (x + 1 < w) d = std::min(d, dist[dn + 1] + 1);
-      }
-    }
+  util::chebyshev_distance(dist, w, h);
   std::size_t dropped = 0;
   for (std::size_t i = 0; i < n; ++i)
     if (valid(i) && dist[i] <= radius) {

@@ -4,6 +4,7 @@
 // generated on a coarse grid (at most 1/5 of the blur per cell) and interpolated bilinearly.
 // Per-pixel draws use streams keyed by (seed, purpose, frame, pixel). Nothing depends on the
 // thread count or the order in which rows are processed.
+#include "util/chebyshev.hpp"
 #include "sim/measured_noise.hpp"
 
 #include <tbb/blocked_range.h>
@@ -319,28 +320,7 @@ std::vector<std::uint8_t> discontinuity_distance(const ExactDepth& e, const Meas
   // Two-pass chamfer transform with unit 8-neighbour steps: the exact Chebyshev distance.
   std::vector<int> dist(n);
   for (std::size_t i = 0; i < n; ++i) dist[i] = edge[i] ? 0 : cap;
-  for (int y = 0; y < h; ++y)
-    for (int x = 0; x < w; ++x) {
-      int& d = dist[std::size_t(y) * w + x];
-      if (x > 0) d = std::min(d, dist[std::size_t(y) * w + x - 1] + 1);
-      if (y > 0) {
-        const std::size_t up = std::size_t(y - 1) * w + x;
-        d = std::min(d, dist[up] + 1);
-        if (x > 0) d = std::min(d, dist[up - 1] + 1);
-        if (x + 1 < w) d = std::min(d, dist[up + 1] + 1);
-      }
-    }
-  for (int y = h - 1; y >= 0; --y)
-    for (int x = w - 1; x >= 0; --x) {
-      int& d = dist[std::size_t(y) * w + x];
-      if (x + 1 < w) d = std::min(d, dist[std::size_t(y) * w + x + 1] + 1);
-      if (y + 1 < h) {
-        const std::size_t dn = std::size_t(y + 1) * w + x;
-        d = std::min(d, dist[dn] + 1);
-        if (x > 0) d = std::min(d, dist[dn - 1] + 1);
-        if (x + 1 < w) d = std::min(d, dist[dn + 1] + 1);
-      }
-    }
+  util::chebyshev_distance(dist, w, h);
   std::vector<std::uint8_t> out(n);
   for (std::size_t i = 0; i < n; ++i) out[i] = std::uint8_t(std::min(dist[i], cap));
   if (edge_out) *edge_out = std::move(edge);

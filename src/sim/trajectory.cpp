@@ -28,23 +28,6 @@ struct Tremor {
 };
 }  // namespace
 
-Mat3d rotation_from_vector(Vec3d r) {
-  const double angle = norm(r);
-  Mat3d R;
-  if (!(angle > 0)) return R;
-  const Vec3d a = r * (1.0 / angle);
-  const double c = std::cos(angle), s = std::sin(angle), C = 1 - c;
-  R.m[0][0] = c + a.x * a.x * C;
-  R.m[0][1] = a.x * a.y * C - a.z * s;
-  R.m[0][2] = a.x * a.z * C + a.y * s;
-  R.m[1][0] = a.y * a.x * C + a.z * s;
-  R.m[1][1] = c + a.y * a.y * C;
-  R.m[1][2] = a.y * a.z * C - a.x * s;
-  R.m[2][0] = a.z * a.x * C - a.y * s;
-  R.m[2][1] = a.z * a.y * C + a.x * s;
-  R.m[2][2] = c + a.z * a.z * C;
-  return R;
-}
 
 Rigid3d look_at_cv(Vec3d eye, Vec3d target, Vec3d up) {
   const Vec3d z = normalized(target - eye);      // forward

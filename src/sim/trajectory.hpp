@@ -43,8 +43,8 @@ std::vector<CameraPose> orbit_trajectory(const OrbitParams& params);
 /// c2w pose with CV axes at `eye` aiming at `target`, with image "up" (-y) towards world `up`.
 Rigid3d look_at_cv(Vec3d eye, Vec3d target, Vec3d up = {0, 1, 0});
 
-/// Rotation about a unit-free axis-angle vector (radians), Rodrigues' formula.
-Mat3d rotation_from_vector(Vec3d axis_angle_rad);
+/// Rodrigues' formula (geometry.hpp), also reachable as sim::rotation_from_vector.
+using scanforge::rotation_from_vector;
 
 /// Unit quaternion (x, y, z, w = scalar last, w >= 0) of a rotation matrix; the inverse of
 /// quat_to_matrix in geometry.hpp.
