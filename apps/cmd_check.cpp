@@ -1,4 +1,5 @@
 // scanforge check MESH: the project's own printability validator. Exit 0 only when printable.
+#include <memory>
 #include <cstdio>
 
 #include "apps/cli_limits.hpp"
@@ -15,7 +16,7 @@ struct Args {
 };
 
 void register_fn(CLI::App& app) {
-  auto* a = new Args();
+  auto a = std::make_shared<Args>();  // owned by the run function, freed at exit
   CLI::App* sub = app.add_subcommand("check", "Check that a mesh (STL, OBJ, PLY, OFF) is closed, manifold and printable");
   sub->add_option("MESH", a->mesh, "Mesh file")->required();
   sub->add_flag("--json", a->json, "Print the report as JSON");

@@ -1,4 +1,5 @@
 // scanforge compare MESH REFERENCE: symmetric surface distance between two meshes.
+#include <memory>
 #include <cmath>
 #include <cstdio>
 #include <sstream>
@@ -38,7 +39,7 @@ std::vector<double> parse_list(const std::string& text, const char* option) {
 }
 
 void register_fn(CLI::App& app) {
-  auto* a = new Args();
+  auto a = std::make_shared<Args>();  // owned by the run function, freed at exit
   CLI::App* sub = app.add_subcommand(
       "compare", "Surface distance between a mesh and a reference: accuracy, completeness, Hausdorff");
   sub->add_option("MESH", a->mesh, "Mesh to judge, e.g. the output of reconstruct --world-frame")->required();

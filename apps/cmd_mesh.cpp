@@ -1,4 +1,5 @@
 // scanforge mesh V.npy -o OUT: re-extracts a saved TSDF volume with other settings.
+#include <memory>
 #include <cstdio>
 
 #include "apps/cli_limits.hpp"
@@ -28,7 +29,7 @@ Vec3d parse_up(const std::string& s) {
 }
 
 void register_fn(CLI::App& app) {
-  auto* a = new Args();
+  auto a = std::make_shared<Args>();  // owned by the run function, freed at exit
   CLI::App* sub = app.add_subcommand("mesh", "Extract a mesh from a saved TSDF volume (.npy from --save-volume)");
   sub->add_option("VOLUME", a->volume, "Saved volume (.npy with its .json sidecar)")->required();
   sub->add_option("-o,--output", a->output, "Output mesh: .stl, .obj or .ply")->required();

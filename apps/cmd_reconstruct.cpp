@@ -1,4 +1,5 @@
 // scanforge reconstruct INPUT -o OUTPUT: the whole pipeline on a recorded capture.
+#include <memory>
 #include <cmath>
 #include <cstdio>
 
@@ -25,7 +26,7 @@ struct Args {
 };
 
 void register_fn(CLI::App& app) {
-  auto* a = new Args();  // lives as long as the process
+  auto a = std::make_shared<Args>();  // owned by the run function, freed at exit
   CLI::App* sub = app.add_subcommand("reconstruct", "Fuse a recorded depth capture into a watertight mesh");
   sub->add_option("INPUT", a->input, "Capture folder (Stray Scanner, Record3D EXR export, 7-Scenes/3DMatch)")
       ->required();

@@ -178,7 +178,7 @@ void print_summary(const nlohmann::ordered_json& j, const ScanSession& s, const 
 }
 
 void register_fn(CLI::App& app) {
-  auto* a = new Args();  // lives as long as the process
+  auto a = std::make_shared<Args>();  // owned by the run function, freed at exit
   CLI::App* sub = app.add_subcommand("scan", "Replay a capture through the guided scan session (box, coverage, finish gate)");
   sub->add_option("INPUT", a->input, "Capture folder (Stray Scanner, Record3D EXR export, 7-Scenes/3DMatch)")->required();
   sub->add_option("-o,--output", a->output, "Output mesh: .stl (mm, printer frame), .obj or .ply")->required();

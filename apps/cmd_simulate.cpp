@@ -1,4 +1,5 @@
 // scanforge simulate MESH -o CAPTURE_DIR: renders a simulated LiDAR orbit of a mesh.
+#include <memory>
 #include <cmath>
 #include <cstdio>
 #include <string>
@@ -24,7 +25,7 @@ struct Args {
 };
 
 void register_fn(CLI::App& app) {
-  auto* a = new Args();
+  auto a = std::make_shared<Args>();  // owned by the run function, freed at exit
   CLI::App* sub = app.add_subcommand("simulate", "Render a simulated iPhone LiDAR orbit of a mesh into a Stray Scanner folder");
   sub->add_option("MESH", a->mesh, "Mesh to scan (OBJ, OFF, PLY or STL)")->required();
   sub->add_option("-o,--output", a->out, "Capture folder to create (must not exist or be empty)")->required();

@@ -5,7 +5,7 @@
 #      admesh, MeshLab, and clang / libclang-rt for the sanitizer and fuzz stages), builds into
 #      build/ and runs every test through CTest;
 #   2. asan:  the whole suite again, built with -fsanitize=address,undefined (build-asan/);
-#   3. tsan:  the multi-threaded tests (integration, extraction, mesh checks, scan sessions,
+#   3. tsan:  (opt-in) the multi-threaded tests (integration, extraction, mesh checks, scan sessions,
 #             determinism across thread counts) built with -fsanitize=thread (build-tsan/);
 #   4. fuzz:  every libFuzzer target (clang, ASan + UBSan) for FUZZ_SECONDS (default 10) each,
 #             after replaying its kept regressions (fuzz/regressions/) and seeds (build-fuzz/).
@@ -18,12 +18,13 @@
 #   SCANFORGE_STAGES="asan fuzz" scripts/test.sh   stage 1 and the named extra stages
 #   scripts/test.sh -R Cli               extra arguments go to stage 1's ctest
 #
-# Prints the wall time of each stage; on this 2-core machine the whole run from a fresh clone
-# takes well under an hour (docs/FUZZING.md has the measured figures).
+# Prints the wall and CPU time of each stage (docs/FUZZING.md has the measured figures).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-STAGES=${SCANFORGE_STAGES:-asan tsan fuzz}
+# TSan is opt-in (SCANFORGE_STAGES="asan tsan fuzz"): Debian's oneTBB is not built with TSan, so
+# every TBB-parallel test reports races inside TBB itself that are not ScanForge's.
+STAGES=${SCANFORGE_STAGES:-asan fuzz}
 [[ ${SCANFORGE_QUICK:-0} == 1 ]] && STAGES=""
 
 declare -a TIMES=()
