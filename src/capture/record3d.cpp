@@ -16,25 +16,14 @@
 #include "capture/capture_internal.hpp"
 #include "capture/json_limited.hpp"
 #include "io/file_io.hpp"
+#include "io/json_limited.hpp"
 
 namespace scanforge::capture_detail {
 using nlohmann::json;
 
 json parse_json_limited(std::string_view text, const fs::path& path, const Limits& limits) {
-  int depth = 0;
-  json::parser_callback_t cb = [&](int, json::parse_event_t event, json&) {
-    if (event == json::parse_event_t::object_start || event == json::parse_event_t::array_start) {
-      if (++depth > limits.max_json_depth)
-        throw Error(ErrorKind::limit_exceeded, path.string() + ": JSON nesting deeper than " +
-                                                   std::to_string(limits.max_json_depth) +
-                                                   " levels, over the limit max_json_depth (Limits::max_json_depth; raise it with --max-json-depth)");
-    } else if (event == json::parse_event_t::object_end || event == json::parse_event_t::array_end) {
-      --depth;
-    }
-    return true;
-  };
   try {
-    return json::parse(text, cb);
+    return io::parse_json_limited(text, path, limits);
   } catch (const json::exception& e) {
     throw Error(ErrorKind::invalid_input, path.string() + ": invalid JSON: " + io::printable(e.what(), 200));
   }

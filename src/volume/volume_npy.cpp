@@ -19,6 +19,7 @@
 #include <nlohmann/json.hpp>
 
 #include "io/file_io.hpp"
+#include "io/json_limited.hpp"
 #include "volume/volume_npy_internal.hpp"
 #include "scanforge/error.hpp"
 #include "scanforge/volume.hpp"
@@ -218,23 +219,9 @@ void hex_to_blocks(const std::string& hex, std::vector<std::uint8_t>& b, const f
 }
 
 Sidecar parse_sidecar(std::string_view text, const fs::path& p, const Limits& limits) {
-  // Nesting is bounded like every JSON file ScanForge reads (Limits::max_json_depth; raise it with --max-json-depth).
-  int depth = 0;
-  nlohmann::json::parser_callback_t cb = [&](int, nlohmann::json::parse_event_t event, nlohmann::json&) {
-    using E = nlohmann::json::parse_event_t;
-    if (event == E::object_start || event == E::array_start) {
-      if (++depth > limits.max_json_depth)
-        throw Error(ErrorKind::limit_exceeded, p.string() + ": JSON nesting deeper than " +
-                                                   std::to_string(limits.max_json_depth) +
-                                                   " levels, over the limit max_json_depth (Limits::max_json_depth; raise it with --max-json-depth)");
-    } else if (event == E::object_end || event == E::array_end) {
-      --depth;
-    }
-    return true;
-  };
   nlohmann::json j;
   try {
-    j = nlohmann::json::parse(text, cb);
+    j = io::parse_json_limited(text, p, limits);
   } catch (const nlohmann::json::exception& e) {
     bad(p, std::string("not valid JSON: ") + io::printable(e.what(), 200));
   }
