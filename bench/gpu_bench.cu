@@ -18,6 +18,9 @@
 #include "backend/cuda/cuda_check.hpp"
 #include "backend/cuda/cuda_integrator.cuh"
 #include "core/tsdf_math.hpp"
+#include "backend/cuda_backend.hpp"
+#include "extract/extract_plan.hpp"
+#include "scanforge/device.hpp"
 #include "scanforge/extract.hpp"
 #include "scanforge/mesh.hpp"
 #include "scanforge/pipeline.hpp"
@@ -202,6 +205,37 @@ void bench_case(int side, const Cam& cam, const char* cam_name, double bw_gbs) {
     rows.push_back({label, median(te), double(g.bytes()), "host wall clock"});
     std::snprintf(label, sizeof label, "finish %d^3 -> STL bytes in host memory", side);
     rows.push_back({label, median(tf), double(g.bytes()), "host wall clock"});
+    // Where the device path's time goes: the host plan (policy-filled field, active blocks),
+    // the GPU passes (gather + upload overlapped with count, scan, emit, download), the host
+    // finish (cleanup, statistics); and the CPU path on this host's cores, same volume.
+    std::vector<float> tp, tc, tn, tcpu;
+    std::size_t nact = 0;
+    bool same = true;
+    for (int rep = 0; rep < 5; ++rep) {
+      auto h0 = std::chrono::steady_clock::now();
+      const extract_detail::ExtractPlan plan = extract_detail::plan_extraction(hv, ep);
+      auto h1 = std::chrono::steady_clock::now();
+      extract_detail::RawSurface raw = cuda::extract_cells(plan, ep);
+      auto h2 = std::chrono::steady_clock::now();
+      ExtractResult er = extract_detail::finish_extraction(plan, std::move(raw), ep);
+      auto h3 = std::chrono::steady_clock::now();
+      ExtractResult ec = extract_surface(hv, ep, Device::cpu);
+      auto h4 = std::chrono::steady_clock::now();
+      tp.push_back(float(std::chrono::duration<double, std::micro>(h1 - h0).count()));
+      tc.push_back(float(std::chrono::duration<double, std::micro>(h2 - h1).count()));
+      tn.push_back(float(std::chrono::duration<double, std::micro>(h3 - h2).count()));
+      tcpu.push_back(float(std::chrono::duration<double, std::micro>(h4 - h3).count()));
+      nact = plan.active_count();
+      same = same && er.mesh.triangles == ec.mesh.triangles && er.mesh.positions.size() == ec.mesh.positions.size();
+    }
+    std::snprintf(label, sizeof label, "  extract %d^3: host plan (policy, blocks)", side);
+    rows.push_back({label, median(tp), double(g.bytes()), std::to_string(nact) + " active blocks"});
+    std::snprintf(label, sizeof label, "  extract %d^3: GPU count/scan/emit + copies", side);
+    rows.push_back({label, median(tc), double(g.bytes()), "gather on host overlapped"});
+    std::snprintf(label, sizeof label, "  extract %d^3: host finish (cleanup, stats)", side);
+    rows.push_back({label, median(tn), double(g.bytes()), ""});
+    std::snprintf(label, sizeof label, "extract %d^3 CPU path, %d host threads", side, cpu_threads());
+    rows.push_back({label, median(tcpu), double(g.bytes()), same ? "same mesh as the GPU path" : "MESH DIFFERS FROM GPU PATH"});
   }
   // Baseline: dense one-thread-per-voxel kernel, same frames.
   {

@@ -17,7 +17,7 @@ bool cuda_available();
 /// Resolves auto_select to cpu or cuda; throws Error(device) when cuda is requested but absent.
 Device resolve_device(Device requested);
 
-/// True when extraction itself can run on CUDA (not yet: it always runs on the CPU).
+/// True when extraction can run on CUDA (a CUDA build with a usable GPU).
 bool cuda_extraction_available();
 
 /// Number of CPU worker threads used by CPU kernels (0 = all hardware threads).

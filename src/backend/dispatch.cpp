@@ -9,6 +9,7 @@
 
 #include "backend/cuda_backend.hpp"
 #include "extract/extract_cpu.hpp"
+#include "extract/extract_plan.hpp"
 #include "integrate/cpu_integrator.hpp"
 #include "scanforge/device.hpp"
 #include "scanforge/error.hpp"
@@ -88,13 +89,19 @@ std::unique_ptr<Integrator> make_integrator(const VolumeGeometry& geometry, cons
   return make_cpu_integrator(geometry, params);
 }
 
-bool cuda_extraction_available() { return false; }
+bool cuda_extraction_available() { return cuda_available(); }
 
 ExtractResult extract_surface(const TsdfVolume& volume, const ExtractParams& params, Device device) {
-  // There is no CUDA extractor yet: a request for CUDA is validated (so --device cuda still
-  // fails clearly where no GPU exists) and the extraction runs on the CPU, which is what the
-  // report's "extract_device" says.
-  (void)resolve_device(device);
+  const Device d = resolve_device(device);
+#ifdef SCANFORGE_HAVE_CUDA
+  if (d == Device::cuda) {
+    // The same plan and finish as the CPU path (extract_plan.cpp); only the per-cell passes
+    // run on the GPU.
+    const extract_detail::ExtractPlan plan = extract_detail::plan_extraction(volume, params);
+    return extract_detail::finish_extraction(plan, cuda::extract_cells(plan, params), params);
+  }
+#endif
+  (void)d;
   return extract_surface_cpu(volume, params);
 }
 

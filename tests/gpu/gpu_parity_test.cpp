@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 
 #include "common/test_util.hpp"
 #include "scanforge/capture.hpp"
@@ -87,23 +88,79 @@ TEST(CudaParity, VolumesAgreeAfterTheSame100Frames) {
   EXPECT_EQ(cpu.free_blocks(), gpu.free_blocks());
 }
 
-TEST(CudaParity, SameMeshFromTheSameVolume) {
-  SF_REQUIRE_GPU();
-  if (!cuda_extraction_available()) GTEST_SKIP() << "no CUDA extractor yet: extraction runs on the CPU";
-  TsdfVolume vol = integrate_all(Device::cpu);
-  ExtractParams p;
+/// Same counts, the same triangles, positions and normals equal (the kernels run the CPU's
+/// per-cell code: bitwise equality is expected; the bound is 1e-6 m), same statistics.
+void expect_same_extraction(const TsdfVolume& vol, const ExtractParams& p) {
   ExtractResult a = extract_surface(vol, p, Device::cpu);
   ExtractResult b = extract_surface(vol, p, Device::cuda);
   ASSERT_EQ(a.mesh.positions.size(), b.mesh.positions.size());
   ASSERT_EQ(a.mesh.triangles.size(), b.mesh.triangles.size());
-  EXPECT_EQ(a.mesh.triangles, b.mesh.triangles);
-  double max_d = 0;
+  ASSERT_EQ(a.mesh.normals.size(), b.mesh.normals.size());
+  EXPECT_TRUE(a.mesh.triangles == b.mesh.triangles);
+  double max_d = 0, max_n = 0;
+  std::size_t differing = 0;
   for (std::size_t i = 0; i < a.mesh.positions.size(); ++i)
+    for (int k = 0; k < 3; ++k) {
+      const double d = std::fabs(double(a.mesh.positions[i][k]) - double(b.mesh.positions[i][k]));
+      max_d = std::max(max_d, d);
+      differing += d != 0;
+    }
+  for (std::size_t i = 0; i < a.mesh.normals.size(); ++i)
     for (int k = 0; k < 3; ++k)
-      max_d = std::max(max_d, std::fabs(double(a.mesh.positions[i][k]) - double(b.mesh.positions[i][k])));
+      max_n = std::max(max_n, std::fabs(double(a.mesh.normals[i][k]) - double(b.mesh.normals[i][k])));
   EXPECT_LE(max_d, 1e-6);
+  EXPECT_EQ(differing, 0u) << "coordinates not bitwise equal (max difference " << max_d << " m)";
+  EXPECT_EQ(max_n, 0.0);
   EXPECT_TRUE(check_mesh(b.mesh).printable);
   EXPECT_EQ(a.stats.components_kept, b.stats.components_kept);
+  EXPECT_EQ(a.stats.ambiguous_faces, b.stats.ambiguous_faces);
+  EXPECT_EQ(a.stats.cells_visited, b.stats.cells_visited);
+  EXPECT_EQ(a.stats.area_m2, b.stats.area_m2);
+  std::printf("[ parity   ] %zu vertices, %zu triangles: identical\n", b.mesh.positions.size(), b.mesh.triangles.size());
+}
+
+TEST(CudaParity, SameMeshFromTheSameVolume) {
+  SF_REQUIRE_GPU();
+  const TsdfVolume vol = integrate_all(Device::cpu);
+  ExtractParams p;
+  expect_same_extraction(vol, p);
+  p.compute_normals = false;
+  p.keep_all = true;
+  p.min_weight = 0.0f;
+  expect_same_extraction(vol, p);
+}
+
+TEST(CudaParity, SameMeshFromTheGpuIntegratedVolume) {
+  SF_REQUIRE_GPU();
+  const TsdfVolume vol = integrate_all(Device::cuda);
+  expect_same_extraction(vol, ExtractParams{});
+}
+
+TEST(CudaParity, SameMeshFromAVolumeSpanningManyChunks) {
+  SF_REQUIRE_GPU();
+  // A 300^3 field of many small spheres: tens of thousands of active blocks, so the host
+  // gather and the uploads run in several chunks; unobserved slabs and blocks seen empty.
+  VolumeGeometry g;
+  g.nx = g.ny = g.nz = 300;
+  g.voxel_size_m = 0.002;
+  TsdfVolume vol(g);
+  for (int k = 0; k < g.nz; ++k)
+    for (int j = 0; j < g.ny; ++j)
+      for (int i = 0; i < g.nx; ++i) {
+        const double x = std::fmod(i * 0.37, 7.0) - 3.5, y = std::fmod(j * 0.41, 7.0) - 3.5, z = std::fmod(k * 0.29, 7.0) - 3.5;
+        const double d = (std::sqrt(x * x + y * y + z * z) - 2.2) / 3.0;
+        vol.at(i, j, k) = Voxel{float(std::max(-1.0, std::min(1.0, d))), (i / 37 + k / 23) % 5 == 0 ? 0.0f : 2.0f};
+      }
+  vol.mark_all_touched();
+  for (std::size_t b = 0; b < vol.free_blocks().size(); b += 11) vol.free_blocks()[b] = 1;
+  ExtractParams p;
+  p.keep_all = true;
+  expect_same_extraction(vol, p);
+}
+
+TEST(CudaParity, ReportsTheExtractionDevice) {
+  SF_REQUIRE_GPU();
+  EXPECT_TRUE(cuda_extraction_available());
 }
 
 TEST(CudaParity, DeviceSelection) {
