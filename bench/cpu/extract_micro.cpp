@@ -3,11 +3,12 @@
 // (FNV-1a 64) of the mesh arrays, so that a change to src/extract can be timed without
 // process start-up and .npy decoding, and checked to give the same bytes.
 //
-//   extract_micro V.npy [--repeats N] [--threads N] [--no-normals] [--keep-all] [--dump FILE]
+//   extract_micro V.npy [--repeats N] [--threads N] [--no-normals] [--keep-all] [--stages] [--dump FILE]
 //
 // --dump writes the raw arrays (positions, normals, triangles) for a byte-exact comparison.
-// Built by bench/cpu/run.sh against the static libraries of the ScanForge build (see there);
-// not part of the CMake build.
+// With --stages it also times the three stages separately (plan: checks, policy-filled field,
+// active blocks; cells: count / scan / emit; finish: cleanup and statistics).
+// A CMake target of bench/ (build/extract_micro); bench/cpu/run.sh builds and runs it.
 #include <oneapi/tbb/global_control.h>
 
 #include <algorithm>
@@ -20,6 +21,7 @@
 #include <string>
 #include <vector>
 
+#include "extract/extract_cpu.hpp"
 #include "scanforge/error.hpp"
 #include "scanforge/extract.hpp"
 #include "scanforge/volume.hpp"
@@ -42,6 +44,7 @@ int main(int argc, char** argv) {
   }
   std::string vol_path = argv[1], dump;
   int repeats = 10, threads = 0;
+  bool stages = false;
   scanforge::ExtractParams params;
   for (int i = 2; i < argc; ++i) {
     const std::string a = argv[i];
@@ -50,6 +53,7 @@ int main(int argc, char** argv) {
     else if (a == "--no-normals") params.compute_normals = false;
     else if (a == "--keep-all") params.keep_all = true;
     else if (a == "--dump" && i + 1 < argc) dump = argv[++i];
+    else if (a == "--stages") stages = true;
     else {
       std::fprintf(stderr, "extract_micro: unknown argument %s\n", a.c_str());
       return 2;
@@ -80,6 +84,27 @@ int main(int argc, char** argv) {
                 repeats, (unsigned long long)h, r.stats.area_m2, r.stats.area_closed_unobserved_m2,
                 r.stats.area_closed_box_m2, r.stats.ambiguous_faces, r.stats.components_kept,
                 r.stats.components_dropped);
+    if (stages) {
+      using Clock = std::chrono::steady_clock;
+      std::vector<double> tp, tc, tf;
+      for (int i = 0; i < repeats; ++i) {
+        const auto t0 = Clock::now();
+        const auto plan = scanforge::extract_detail::plan_extraction(vol, params);
+        const auto t1 = Clock::now();
+        auto raw = scanforge::extract_cells_cpu(plan, params);
+        const auto t2 = Clock::now();
+        const auto res = scanforge::extract_detail::finish_extraction(plan, std::move(raw), params);
+        const auto t3 = Clock::now();
+        tp.push_back(std::chrono::duration<double>(t1 - t0).count());
+        tc.push_back(std::chrono::duration<double>(t2 - t1).count());
+        tf.push_back(std::chrono::duration<double>(t3 - t2).count());
+      }
+      auto med = [](std::vector<double> v) {
+        std::sort(v.begin(), v.end());
+        return 1e3 * v[v.size() / 2];
+      };
+      std::printf("extract_micro stages (median ms): plan %.2f cells %.2f finish %.2f\n", med(tp), med(tc), med(tf));
+    }
     if (!dump.empty()) {
       std::ofstream out(dump, std::ios::binary);
       out.write(reinterpret_cast<const char*>(m.positions.data()), std::streamsize(m.positions.size() * 12));

@@ -55,14 +55,10 @@ fi
 cmake --build "$BUILD" -j"$(nproc)" --target scanforge
 CLI="$BUILD/scanforge"
 [[ -x "$CLI" ]] || { echo "run.sh: no CLI at $CLI after the build" >&2; exit 1; }
-# The in-process extraction timer (bench/cpu/extract_micro.cpp), linked against the static
-# libraries the CLI build just produced. Optional: the benchmark runs without it.
-MICRO="$BUILD/extract_micro"
-if [[ ! -x "$MICRO" || "$HERE/extract_micro.cpp" -nt "$MICRO" || "$BUILD/libsf_extract.a" -nt "$MICRO" ]]; then
-  c++ -O2 -std=c++20 -I"$REPO/include" -I"$REPO/src" "$HERE/extract_micro.cpp" -o "$MICRO" \
-    -Wl,--start-group "$BUILD"/libsf_*.a -Wl,--end-group -ltbb -lfmt -lpng -lOpenEXR -lImath -lpthread \
-    || { echo "run.sh: warning: could not build $MICRO; the in-process extraction row is left out" >&2; rm -f "$MICRO"; }
-fi
+# The in-process extraction timer (bench/cpu/extract_micro.cpp, a CMake target of bench/).
+# Optional: the benchmark runs without it.
+cmake --build "$BUILD" -j"$(nproc)" --target extract_micro ||
+  echo "run.sh: warning: could not build extract_micro; the in-process extraction row is left out" >&2
 
 # 3. The benchmark.
 DATA="$REPO/../shared/data"

@@ -1,6 +1,7 @@
 #pragma once
 // CPU Marching Cubes extractor (internal). The public extract_surface() dispatches here; see
 // marching_cubes.cpp for the method and docs/WATERTIGHT.md for the guarantees.
+#include "extract/extract_plan.hpp"
 #include "scanforge/extract.hpp"
 #include "scanforge/volume.hpp"
 
@@ -12,5 +13,10 @@ namespace scanforge {
 /// inside or every voxel is outside, and Error(invalid_input) for an inconsistent volume or
 /// parameters.
 ExtractResult extract_surface_cpu(const TsdfVolume& volume, const ExtractParams& params);
+
+/// The CPU's count / scan / emit of a planned extraction (what extract_surface_cpu runs between
+/// plan_extraction and finish_extraction; the CUDA backend's counterpart is
+/// cuda::extract_cells).
+extract_detail::RawSurface extract_cells_cpu(const extract_detail::ExtractPlan& plan, const ExtractParams& params);
 
 }  // namespace scanforge

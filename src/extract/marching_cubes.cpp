@@ -253,6 +253,10 @@ void emit_block(const ExtractPlan& plan, const Output& out, std::size_t rank, bo
 
 ExtractResult extract_surface_cpu(const TsdfVolume& volume, const ExtractParams& params) {
   const ExtractPlan plan = plan_extraction(volume, params);
+  return finish_extraction(plan, extract_cells_cpu(plan, params), params);
+}
+
+RawSurface extract_cells_cpu(const ExtractPlan& plan, const ExtractParams& params) {
   const std::size_t nact = plan.active_count();
   // Count.
   std::vector<BlockCount> counts(nact);
@@ -287,9 +291,7 @@ ExtractResult extract_surface_cpu(const TsdfVolume& volume, const ExtractParams&
     BlockScratch s;
     for (std::size_t i = r.begin(); i != r.end(); ++i) emit_block(plan, out, i, params.compute_normals, s);
   });
-  counts.clear();
-  counts.shrink_to_fit();
-  return finish_extraction(plan, std::move(raw), params);
+  return raw;
 }
 
 }  // namespace scanforge
