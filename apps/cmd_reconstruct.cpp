@@ -28,6 +28,10 @@ struct Args {
 void register_fn(CLI::App& app) {
   auto a = std::make_shared<Args>();  // owned by the run function, freed at exit
   CLI::App* sub = app.add_subcommand("reconstruct", "Fuse a recorded depth capture into a watertight mesh");
+  sub->footer(
+      "Outputs (-o, --report, --save-volume's .npy and .json) are written as one unit: each goes to a hidden\n"
+      "temporary beside it and all are renamed into place together when the run succeeds. A failed or\n"
+      "interrupted (SIGINT, SIGTERM) run replaces none of them and leaves existing files untouched.");
   sub->add_option("INPUT", a->input, "Capture folder (Stray Scanner, Record3D EXR export, 7-Scenes/3DMatch)")
       ->required();
   sub->add_option("-o,--output", a->output, "Output mesh: .stl (mm, printer frame), .obj or .ply")->required();
@@ -108,9 +112,14 @@ void register_fn(CLI::App& app) {
     if (a->reject_flag->count() > 0) o.reject_outliers = a->refine.reject_outliers;
     o.save_volume = a->save_volume;
     Progress progress(a->quiet);
+    // Every output of the run (the mesh, --save-volume's .npy and .json, --report) is one unit:
+    // each is staged as a temporary and all are renamed into place together at the end, so a
+    // failed or interrupted run replaces all of them or none and leaves existing files as they were.
+    io::OutputTransaction outputs;
     ReconstructReport r = reconstruct(o, [&](const std::string& s, double f) { progress.update(s, f); });
     progress.done();
     if (!a->report.empty()) io::write_file_atomic(a->report, r.to_json() + "\n");
+    outputs.commit();
     if (!a->quiet) print_summary(r);
     return 0;
   });

@@ -180,10 +180,19 @@ void print_summary(const nlohmann::ordered_json& j, const ScanSession& s, const 
 void register_fn(CLI::App& app) {
   auto a = std::make_shared<Args>();  // owned by the run function, freed at exit
   CLI::App* sub = app.add_subcommand("scan", "Replay a capture through the guided scan session (box, coverage, finish gate)");
+  sub->footer(
+      "Outputs are written as one unit: each goes to a hidden temporary beside it and all are renamed into\n"
+      "place together at the end. A completed scan replaces the mesh (-o), the report and the --events file;\n"
+      "a scan that fails once started (no box, coverage incomplete without --force, an unreadable frame)\n"
+      "writes only its record, the report and the --events file, which say it failed, and no mesh (an\n"
+      "existing mesh is left as it was); an interrupted run (SIGINT, SIGTERM) or an I/O failure replaces\n"
+      "none of them. The events file is complete only at the end; the live progress is on stderr.");
   sub->add_option("INPUT", a->input, "Capture folder (Stray Scanner, Record3D EXR export, 7-Scenes/3DMatch)")->required();
   sub->add_option("-o,--output", a->output, "Output mesh: .stl (mm, printer frame), .obj or .ply")->required();
   sub->add_option("--report", a->report, "JSON report (default: OUTPUT with extension .scan.json)");
-  sub->add_option("--events", a->events, "Write every state transition as one JSON line to this file");
+  sub->add_option("--events", a->events,
+                  "Write every state transition as one JSON line to this file (staged while scanning, "
+                  "renamed into place with the other outputs at the end; the live view is on stderr)");
   sub->add_flag("--realtime", a->realtime, "Replay at the capture's own pace (default: as fast as possible)");
   sub->add_flag("--force", a->force, "Mesh what was seen even when the coverage is incomplete at the end");
   sub->add_option("--box", a->box, "Box xmin,ymin,zmin,xmax,ymax,zmax in world metres instead of fitting one");
@@ -248,8 +257,13 @@ void register_fn(CLI::App& app) {
     std::optional<Box3d> given;
     if (!a->box.empty()) given = parse_box(a->box);
 
-    // The event stream goes to a temporary beside --events and is committed at the end, also
-    // when the scan fails (the failure is part of the record); an interrupt leaves nothing.
+    // Outputs are one unit (see the footer of --help): everything the run writes is staged and
+    // renamed into place together. A successful scan commits the mesh, the report and the
+    // events file; a scan that fails commits its record (the report and the events file, both
+    // saying "failed") and never a mesh; an interrupt or an I/O failure commits nothing. The event
+    // stream goes to a temporary beside --events while scanning (a live view reads stderr).
+    std::optional<io::OutputTransaction> outputs;
+    outputs.emplace();
     std::unique_ptr<io::AtomicFile> events;
     if (!a->events.empty()) events = std::make_unique<io::AtomicFile>(a->events);
     std::optional<Error> events_error;
@@ -296,10 +310,17 @@ void register_fn(CLI::App& app) {
       }
       return j;
     };
+    // A failed scan's outputs: its record only. Anything already staged (a mesh) is dropped.
+    auto write_failure_record = [&]() {
+      outputs.reset();
+      io::OutputTransaction record;
+      write_outputs();
+      record.commit();
+    };
     auto fail = [&](ErrorKind kind, const std::string& message) {
       const ScanPhase p = session.state().phase;
       if (p == ScanPhase::placing_box || p == ScanPhase::scanning) session.abort(message);
-      write_outputs();
+      write_failure_record();
       throw Error(kind, info.root.string() + ": " + message);
     };
 
@@ -343,7 +364,7 @@ void register_fn(CLI::App& app) {
       const ScanPhase p = session.state().phase;
       if (p == ScanPhase::placing_box || p == ScanPhase::scanning) {
         session.abort(e.what());
-        write_outputs();
+        write_failure_record();
       }
       throw;
     }
@@ -365,10 +386,11 @@ void register_fn(CLI::App& app) {
     try {
       session.finish(a->output, /*force=*/!gate_open);
     } catch (const Error&) {
-      write_outputs();
+      write_failure_record();
       throw;
     }
     nlohmann::ordered_json j = write_outputs();
+    outputs->commit();
     if (!a->quiet) print_summary(j, session, a->report);
     return 0;
   });

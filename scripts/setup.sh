@@ -4,6 +4,10 @@
 #   scripts/setup.sh checkers  install the independent mesh checkers used by the tests
 #   scripts/setup.sh sanitizers  install clang and its runtimes (libFuzzer, ASan, UBSan) for
 #                                scripts/fuzz.sh; g++'s own ASan/UBSan/TSan come with g++
+#   scripts/setup.sh tbb-source  make Debian's oneTBB source package fetchable (`apt-get source
+#                                onetbb`): adds a deb-src entry for this release's main archive
+#                                (/etc/apt/sources.list.d/scanforge-deb-src.sources) if none
+#                                exists, and dpkg-dev; scripts/sanitize.sh tsan builds it with TSan
 #   scripts/setup.sh build     configure and build into build/ (Release)
 # Every package comes from Debian's own archive; nothing is downloaded at build or run time.
 set -euo pipefail
@@ -13,6 +17,7 @@ BUILD_PKGS=(cmake ninja-build g++ pkg-config libpng-dev libopenexr-dev nlohmann-
             libfmt-dev libtbb-dev libgtest-dev)
 CHECKER_PKGS=(admesh prusa-slicer meshlab xvfb xauth f3d)
 SANITIZER_PKGS=(clang libclang-rt-dev libasan8 libubsan1 libtsan2 util-linux)
+TBB_SOURCE_PKGS=(dpkg-dev xz-utils)
 
 SUDO=""
 if [ "$(id -u)" != 0 ]; then SUDO="sudo"; fi
@@ -29,6 +34,24 @@ install_missing() {
   fi
 }
 
+tbb_source() {
+  install_missing "${TBB_SOURCE_PKGS[@]}"
+  if apt-cache showsrc onetbb 2>/dev/null | grep -q '^Package: onetbb'; then return; fi
+  local codename
+  codename=$(. /etc/os-release && echo "${VERSION_CODENAME:-bookworm}")
+  echo "setup: adding a deb-src entry for Debian $codename (oneTBB's source package, for the TSan stage)"
+  $SUDO tee /etc/apt/sources.list.d/scanforge-deb-src.sources >/dev/null <<EOF_SRC
+Types: deb-src
+URIs: http://deb.debian.org/debian
+Suites: $codename
+Components: main
+Signed-By: /usr/share/keyrings/debian-archive-keyring.gpg
+EOF_SRC
+  $SUDO apt-get update -qq
+  apt-cache showsrc onetbb 2>/dev/null | grep -q '^Package: onetbb' ||
+    { echo "setup: Debian's onetbb source package is still not listed after apt-get update" >&2; exit 1; }
+}
+
 build() {
   local dir=${BUILD_DIR:-build}
   cmake -S . -B "$dir" -G Ninja -DCMAKE_BUILD_TYPE=Release ${CMAKE_ARGS:-} >/dev/null
@@ -40,7 +63,8 @@ for step in "$@"; do
     deps) install_missing "${BUILD_PKGS[@]}" ;;
     checkers) install_missing "${CHECKER_PKGS[@]}" ;;
     sanitizers) install_missing "${SANITIZER_PKGS[@]}" ;;
+    tbb-source) tbb_source ;;
     build) build ;;
-    *) echo "setup: unknown step $step (deps, checkers, sanitizers, build)" >&2; exit 2 ;;
+    *) echo "setup: unknown step $step (deps, checkers, sanitizers, tbb-source, build)" >&2; exit 2 ;;
   esac
 done

@@ -5,8 +5,10 @@
 #      admesh, MeshLab, and clang / libclang-rt for the sanitizer and fuzz stages), builds into
 #      build/ and runs every test through CTest;
 #   2. asan:  the whole suite again, built with -fsanitize=address,undefined (build-asan/);
-#   3. tsan:  (opt-in) the multi-threaded tests (integration, extraction, mesh checks, scan sessions,
-#             determinism across thread counts) built with -fsanitize=thread (build-tsan/);
+#   3. tsan:  the multi-threaded tests (integration, extraction, mesh checks, scan sessions,
+#             determinism across thread counts) built with -fsanitize=thread (build-tsan/), linked
+#             against a oneTBB built with -fsanitize=thread from Debian's own source package
+#             (once, cached in build-tsan-tbb/; see scripts/sanitize.sh);
 #   4. fuzz:  every libFuzzer target (clang, ASan + UBSan) for FUZZ_SECONDS (default 10) each,
 #             after replaying its kept regressions (fuzz/regressions/) and seeds (build-fuzz/).
 #
@@ -22,9 +24,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-# TSan is opt-in (SCANFORGE_STAGES="asan tsan fuzz"): Debian's oneTBB is not built with TSan, so
-# every TBB-parallel test reports races inside TBB itself that are not ScanForge's.
-STAGES=${SCANFORGE_STAGES:-asan fuzz}
+STAGES=${SCANFORGE_STAGES:-asan tsan fuzz}
 [[ ${SCANFORGE_QUICK:-0} == 1 ]] && STAGES=""
 
 declare -a TIMES=()
@@ -49,6 +49,7 @@ stage() {  # NAME COMMAND...
 
 setup_steps=(deps checkers)
 [[ -n $STAGES ]] && setup_steps+=(sanitizers)
+[[ " $STAGES " == *" tsan "* ]] && setup_steps+=(tbb-source)  # apt-get source onetbb for the TSan oneTBB
 scripts/setup.sh "${setup_steps[@]}"
 
 status=0

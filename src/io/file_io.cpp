@@ -3,17 +3,21 @@
 #include "io/file_io.hpp"
 
 #include <fcntl.h>
+#include <dirent.h>
 #include <sys/stat.h>
+#include <sys/syscall.h>
 #include <unistd.h>
 
 #include <array>
 #include <atomic>
 #include <cerrno>
+#include <cstdint>
 #include <csignal>
 #include <cstring>
 #include <fstream>
 #include <mutex>
 #include <pthread.h>
+#include <sched.h>
 #include <random>
 #include <vector>
 
@@ -23,6 +27,15 @@ namespace scanforge::io {
 namespace fs = std::filesystem;
 
 namespace {
+// The record getdents64(2) fills (glibc's struct dirent64 has the same layout).
+struct linux_dirent64_view {
+  std::uint64_t d_ino;
+  std::int64_t d_off;
+  unsigned short d_reclen;
+  unsigned char d_type;
+  char d_name[1];
+};
+
 // Registry of temporaries for signal handlers: fixed slots of C strings, lock-free.
 constexpr int kSlots = 64;
 std::array<std::atomic<char*>, kSlots> g_pending{};
@@ -40,6 +53,57 @@ void unregister_tmp(char* p) {
   }
 }
 std::string errno_text(int e) { return std::strerror(e); }
+
+// Temporary folders (simulate's capture under construction), removed whole by the handlers.
+constexpr int kFolderSlots = 8;
+std::array<std::atomic<char*>, kFolderSlots> g_pending_folders{};
+
+/// Removes everything inside the open folder `dir` (async-signal-safe; bounded depth). Entries
+/// are re-listed from the start after each pass, since removing while listing may skip some.
+void remove_tree_at(int dir, int depth) noexcept {
+  alignas(8) char buf[4096];
+  for (int pass = 0; pass < 64; ++pass) {
+    bool removed = false;
+    if (::lseek(dir, 0, SEEK_SET) < 0) return;
+    for (;;) {
+      const long n = ::syscall(SYS_getdents64, dir, buf, sizeof buf);
+      if (n <= 0) break;
+      for (long off = 0; off < n;) {
+        auto* d = reinterpret_cast<struct linux_dirent64_view*>(buf + off);
+        off += d->d_reclen;
+        const char* name = d->d_name;
+        if (name[0] == '.' && (name[1] == 0 || (name[1] == '.' && name[2] == 0))) continue;
+        if (d->d_type != DT_DIR && ::unlinkat(dir, name, 0) == 0) {
+          removed = true;
+          continue;
+        }
+        if (depth > 0) {  // a folder (or DT_UNKNOWN that unlinkat refused)
+          const int sub = ::openat(dir, name, O_RDONLY | O_DIRECTORY | O_NOFOLLOW | O_CLOEXEC);
+          if (sub >= 0) {
+            remove_tree_at(sub, depth - 1);
+            ::close(sub);
+          }
+          if (::unlinkat(dir, name, AT_REMOVEDIR) == 0) removed = true;
+        }
+      }
+    }
+    if (!removed) return;
+  }
+}
+
+void remove_tree(const char* path) noexcept {
+  const int dir = ::open(path, O_RDONLY | O_DIRECTORY | O_NOFOLLOW | O_CLOEXEC);
+  if (dir < 0) return;
+  remove_tree_at(dir, 8);
+  ::close(dir);
+  ::rmdir(path);
+}
+
+// Who is working on the registered temporaries: a transaction's commit renaming them, or a
+// signal handler removing them. Lock-free, so that the handlers may use it.
+constexpr int kIdle = 0, kCommitting = 1, kRemoving = 2;
+std::atomic<int> g_commit_state{kIdle};
+static_assert(std::atomic<int>::is_always_lock_free);
 
 // The open OutputTransaction (if any): nesting depth and the files staged for it.
 struct Staged {
@@ -100,25 +164,136 @@ void OutputTransaction::commit() {
     discard_staged_locked();
     throw Error(ErrorKind::internal, "output transaction committed after a part of it was abandoned");
   }
-  std::string failure;
+  // All or none, also when a rename fails half-way (or a staged temporary is gone): each
+  // existing output is first hard-linked to a backup beside it, so that the renames already done
+  // can be undone. Everything that allocates happens before and after the renames, none while
+  // a signal handler on another thread may be waiting for them (see remove_pending_temporaries).
+  const std::size_t n = g_staged.size();
+  std::vector<std::string> backup(n);
+  for (std::size_t i = 0; i < n; ++i) backup[i] = g_staged[i].tmp.string() + "-old";
+  std::vector<char> had_backup(n, 0);
+  std::size_t failed_at = n;
+  int failed_errno = 0;
   {
-    SignalsBlocked blocked;
-    for (Staged& s : g_staged) {
-      if (failure.empty() && ::rename(s.tmp.c_str(), s.final.c_str()) != 0)
-        failure = s.final.string() + ": rename failed: " + errno_text(errno);
-      if (!failure.empty()) ::unlink(s.tmp.c_str());
-      release(s.registered);
+    SignalsBlocked blocked;  // this thread; handlers on other threads wait for g_commit_state
+    int idle = 0;
+    while (!g_commit_state.compare_exchange_weak(idle, kCommitting)) {
+      idle = 0;  // a handler is removing the temporaries: the renames below then fail, none done
+      ::sched_yield();
     }
-    g_staged.clear();
+    for (std::size_t i = 0; i < n; ++i) {
+      // 1: backed up; 0: no such file before; 2: exists, but cannot be linked (no hard links
+      // on this file system): not restorable, and then not removed on undo either.
+      if (::link(g_staged[i].final.c_str(), backup[i].c_str()) == 0) had_backup[i] = 1;
+      else if (errno != ENOENT) had_backup[i] = 2;
+    }
+    for (std::size_t i = 0; i < n && failed_at == n; ++i) {
+      if (::rename(g_staged[i].tmp.c_str(), g_staged[i].final.c_str()) != 0) {
+        failed_errno = errno;
+        failed_at = i;
+      }
+    }
+    if (failed_at < n) {  // undo: every output as it was before the commit
+      for (std::size_t i = 0; i < failed_at; ++i) {
+        if (had_backup[i] == 0) {
+          ::unlink(g_staged[i].final.c_str());  // did not exist before
+        } else if (had_backup[i] == 1) {
+          // Put back; should that fail, the old content stays under its backup name, not lost.
+          ::rename(backup[i].c_str(), g_staged[i].final.c_str());
+          had_backup[i] = 0;
+        }
+      }
+      for (std::size_t i = failed_at; i < n; ++i) ::unlink(g_staged[i].tmp.c_str());
+    }
+    for (std::size_t i = 0; i < n; ++i) {
+      if (had_backup[i] == 1) ::unlink(backup[i].c_str());  // the old file's second name
+    }
+    g_commit_state.store(kIdle);
   }
+  std::string failure;
+  if (failed_at < n)
+    failure = g_staged[failed_at].final.string() + ": rename failed: " + errno_text(failed_errno) +
+              "; none of this run's " + std::to_string(n) + " output" + (n == 1 ? " was" : "s were") +
+              " replaced";
+  for (Staged& s : g_staged) release(s.registered);
+  g_staged.clear();
   if (!failure.empty()) throw Error(ErrorKind::io, failure);
 }
 
 void remove_pending_temporaries() noexcept {
+  // A transaction committing on another thread (whose SIGINT/SIGTERM are blocked, so it is
+  // never this one) is only renaming files: wait for it, so that the run has replaced all of its
+  // outputs or none. A commit that starts while this runs finds its temporaries gone and renames
+  // none of them.
+  int idle = kIdle;
+  while (!g_commit_state.compare_exchange_weak(idle, kRemoving)) {
+    if (idle == kRemoving) break;  // another handler (a second signal on another thread)
+    idle = kIdle;
+    ::sched_yield();
+  }
   for (auto& s : g_pending) {
     char* p = s.exchange(nullptr);
     if (p) ::unlink(p);
   }
+  for (auto& s : g_pending_folders) {
+    char* p = s.exchange(nullptr);
+    if (!p) continue;
+    // Moved aside first, so that threads still writing into it (this handler runs on one
+    // thread; the others go on until the re-raised signal ends the process) cannot add files
+    // once it is being emptied: their paths no longer resolve.
+    const char* aside = p + std::strlen(p) + 1;
+    remove_tree(::rename(p, aside) == 0 ? aside : p);
+  }
+  g_commit_state.store(kIdle);
+}
+
+TemporaryFolder::TemporaryFolder(const fs::path& path) : path_(path) {
+  // "PATH\0PATH-rm\0": the folder, and the name a handler moves it to before emptying it.
+  const std::string& p = path.native();
+  registered_ = static_cast<char*>(::malloc(2 * p.size() + 5));
+  if (!registered_) return;
+  std::memcpy(registered_, p.c_str(), p.size() + 1);
+  std::memcpy(registered_ + p.size() + 1, p.c_str(), p.size());
+  std::memcpy(registered_ + 2 * p.size() + 1, "-rm", 4);
+  for (auto& s : g_pending_folders) {
+    char* expected = nullptr;
+    if (s.compare_exchange_strong(expected, registered_)) return;
+  }
+}
+
+namespace {
+void unregister_folder(char* p) {
+  if (!p) return;
+  for (auto& s : g_pending_folders) {
+    char* expected = p;
+    if (s.compare_exchange_strong(expected, nullptr)) break;
+  }
+}
+}  // namespace
+
+TemporaryFolder::~TemporaryFolder() {
+  unregister_folder(registered_);
+  ::free(registered_);
+}
+
+bool TemporaryFolder::rename_into_place(const fs::path& target, std::error_code& ec) {
+  int failed = 0;
+  {
+    SignalsBlocked blocked;
+    int idle = kIdle;
+    while (!g_commit_state.compare_exchange_weak(idle, kCommitting)) {
+      idle = kIdle;  // a handler is removing it: the rename below then fails
+      ::sched_yield();
+    }
+    if (::rename(path_.c_str(), target.c_str()) != 0) {
+      failed = errno;
+    } else {
+      unregister_folder(registered_);  // in place: no longer a temporary
+    }
+    g_commit_state.store(kIdle);
+  }
+  ec = failed ? std::error_code(failed, std::generic_category()) : std::error_code();
+  return failed == 0;
 }
 
 std::string printable(std::string_view text, std::size_t max_chars) {

@@ -4,6 +4,7 @@
 #include <filesystem>
 #include <string>
 #include <string_view>
+#include <system_error>
 #include <vector>
 
 namespace scanforge::io {
@@ -60,7 +61,28 @@ class OutputTransaction {
 /// become \xNN, and the result is cut to `max_chars` characters followed by "...".
 std::string printable(std::string_view text, std::size_t max_chars = 60);
 
-/// Removes every temporary file still registered (async-signal-safe: uses unlink only).
+/// Removes every temporary file still registered and every registered temporary folder with
+/// all it holds (async-signal-safe: rename, open, getdents64, unlinkat, close only). Called by the
+/// SIGINT/SIGTERM handlers; waits for a transaction's or a folder's rename in progress on another
+/// thread, so that an output is either in place or gone, never half of it.
 void remove_pending_temporaries() noexcept;
+
+/// A hidden temporary folder that a signal handler must remove (simulate's capture under
+/// construction): registered while alive; rename_into_place() moves it onto `target` (rename(2),
+/// with SIGINT/SIGTERM held off) and unregisters it. The destructor only unregisters: removing
+/// it on failure remains the owner's job (a normal return path can use std::filesystem).
+class TemporaryFolder {
+ public:
+  explicit TemporaryFolder(const std::filesystem::path& path);
+  ~TemporaryFolder();
+  TemporaryFolder(const TemporaryFolder&) = delete;
+  TemporaryFolder& operator=(const TemporaryFolder&) = delete;
+  /// rename(path, target); false (and errno-derived `ec`) on failure, the folder still registered.
+  bool rename_into_place(const std::filesystem::path& target, std::error_code& ec);
+
+ private:
+  std::filesystem::path path_;
+  char* registered_ = nullptr;
+};
 
 }  // namespace scanforge::io

@@ -244,6 +244,9 @@ SimulateReport simulate_capture(const Mesh& mesh, const fs::path& out_dir, const
   std::size_t triangles_seen = 0;
   const std::vector<fs::path> created_parents = create_parents(target);
   const fs::path tmp = make_temp_sibling(target);
+  // SIGINT/SIGTERM remove the folder under construction too (scanforge's handlers call
+  // io::remove_pending_temporaries); a normal failure removes it below.
+  io::TemporaryFolder tmp_guard(tmp);
   try {
     fs::create_directory(tmp / "depth");
     fs::create_directory(tmp / "confidence");
@@ -283,7 +286,7 @@ SimulateReport simulate_capture(const Mesh& mesh, const fs::path& out_dir, const
     fsync_folder(tmp);
 
     std::error_code ec;
-    fs::rename(tmp, target, ec);  // replaces an empty folder; fails if it was filled meanwhile
+    tmp_guard.rename_into_place(target, ec);  // replaces an empty folder; fails if it was filled meanwhile
     if (ec) {
       check_target(target);  // explains a folder that was filled meanwhile
       throw Error(ErrorKind::io, target.string() + ": cannot move the finished capture into place: " +

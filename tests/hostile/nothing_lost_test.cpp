@@ -2,7 +2,8 @@
 // makes write() fail with ENOSPC, and a real 256 KB tmpfs when mount works) and a file-size
 // limit (ulimit -f) leave no partial output and never damage an existing file of the output's
 // name; the error says what happened. Each output ScanForge writes is covered: the mesh, the
-// saved volume (.npy + .json) and the re-extracted mesh of `scanforge mesh`.
+// saved volume (.npy + .json) and the re-extracted mesh of `scanforge mesh`; all outputs of one
+// run (reconstruct, scan) are one unit, and an interrupted simulate leaves no temporary folder.
 #include <gtest/gtest.h>
 #include <signal.h>
 #include <sys/mount.h>
@@ -21,6 +22,7 @@
 #include "common/test_util.hpp"
 #include "image/test_writers.hpp"
 #include "io/file_io.hpp"
+#include "scanforge/error.hpp"
 
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
@@ -397,4 +399,194 @@ TEST(NothingLost, OutputTransactionReplacesAllOrNothing) {
   EXPECT_EQ(read(out / "a.txt"), "new a\n");
   EXPECT_EQ(read(out / "b.txt"), "new b\n");
   EXPECT_TRUE(leftovers(out.path()).empty());
+}
+
+// ---------------------------------------------------------------------------------------------
+// All outputs of one run are one unit (io::OutputTransaction in reconstruct and scan): an
+// interrupted or failing run replaces none of them, a successful one replaces all of them.
+
+namespace {
+
+/// Every ScanForge temporary under `dir`, at any depth (simulate's hidden folders included).
+std::vector<fs::path> leftovers_deep(const fs::path& dir) {
+  std::vector<fs::path> v;
+  for (auto& e : fs::recursive_directory_iterator(dir))
+    if (e.path().filename().string().find(".tmp-") != std::string::npos) v.push_back(e.path());
+  return v;
+}
+
+/// The four outputs of `reconstruct --report --save-volume`, existing before the run.
+struct ReconstructOutputs {
+  fs::path mesh, report, npy, sidecar;
+  Precious keep;
+  explicit ReconstructOutputs(const fs::path& dir, const fs::path& report_dir = {})
+      : mesh(dir / "spot.stl"),
+        report((report_dir.empty() ? dir : report_dir) / "r.json"),
+        npy(dir / "v.npy"),
+        sidecar(dir / "v.json") {
+    for (const fs::path& p : {mesh, report, npy, sidecar}) keep.add(p);
+  }
+  std::vector<std::string> args() const {
+    return reconstruct_args(mesh, {"--report", report.string(), "--save-volume", npy.string()});
+  }
+};
+
+/// Interrupts `reconstruct --report --save-volume` while it writes the output named `slow_name`
+/// (its writes made slow by the shim); every old output must be left byte-identical.
+void interrupt_reconstruct_during(int sig, const std::string& slow_name) {
+  if (shim().empty()) GTEST_SKIP() << "no C compiler (cc) to build the write-fault shim";
+  sftest::TempDir out("sf-lost-unit");
+  ReconstructOutputs o(out.path());
+  bool saw_temporary = false;
+  Outcome r = run_cli(o.args(),
+                      {{"LD_PRELOAD", shim().string()},
+                       {"SF_FAULT_DIR", out.path().string()},
+                       {"SF_FAULT_MODE", "slow"},
+                       {"SF_FAULT_SLEEP_MS", "0"},
+                       {"SF_FAULT_SLOW_NAME", "." + slow_name + ".tmp-"},
+                       {"SF_FAULT_SLOW_NAME_MS", "3000"}},
+                      [&](pid_t pid) {
+                        saw_temporary = wait_for_temporary(out.path(), slow_name, pid, 600s);
+                        std::this_thread::sleep_for(100ms);
+                        ::kill(pid, sig);
+                      });
+  EXPECT_TRUE(saw_temporary) << "the write of " << slow_name << " was never observed";
+  EXPECT_TRUE(r.killed_by(sig) || r.exited(130)) << r.describe();
+  o.keep.expect_untouched();
+  EXPECT_TRUE(leftovers(out.path()).empty()) << leftovers(out.path()).front();
+}
+
+}  // namespace
+
+TEST(NothingLost, SigintWhileWritingTheReportKeepsEveryOldOutput) {
+  // The report is written last: without one transaction, the new mesh and volume would already
+  // be in place beside the old report.
+  SF_NEED_SCENE();
+  interrupt_reconstruct_during(SIGINT, "r.json");
+}
+
+TEST(NothingLost, SigtermWhileWritingTheMeshKeepsTheOldVolumeAndReport) {
+  // The volume is saved before the mesh is extracted and written.
+  SF_NEED_SCENE();
+  interrupt_reconstruct_during(SIGTERM, "spot.stl");
+}
+
+TEST(NothingLost, FailingReportWriteKeepsEveryOldOutput) {
+  // The disk holding the report is full (the shim's ENOSPC for that folder only): the run fails
+  // with exit code 4 after the mesh and the volume were written, and must replace none of them.
+  SF_NEED_SCENE();
+  if (shim().empty()) GTEST_SKIP() << "no C compiler (cc) to build the write-fault shim";
+  sftest::TempDir out("sf-lost-unit"), full("sf-lost-full");
+  ReconstructOutputs o(out.path(), full.path());
+  Outcome r = run_cli(o.args(), {{"LD_PRELOAD", shim().string()},
+                                 {"SF_FAULT_DIR", full.path().string()},
+                                 {"SF_FAULT_MODE", "enospc"},
+                                 {"SF_FAULT_AFTER", "10"}});
+  EXPECT_TRUE(r.exited(4)) << r.describe();
+  EXPECT_NE(r.err.find("scanforge: error: " + o.report.string()), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("the disk is full"), std::string::npos) << r.err;
+  o.keep.expect_untouched();
+  EXPECT_TRUE(leftovers(out.path()).empty()) << leftovers(out.path()).front();
+  EXPECT_TRUE(leftovers(full.path()).empty()) << leftovers(full.path()).front();
+}
+
+TEST(NothingLost, SuccessfulReconstructReplacesEveryOutput) {
+  SF_NEED_SCENE();
+  sftest::TempDir out("sf-lost-unit");
+  ReconstructOutputs o(out.path());
+  Outcome r = run_cli(o.args(), {});
+  ASSERT_TRUE(r.exited(0)) << r.describe();
+  for (const auto& [p, old] : o.keep.files) EXPECT_NE(read(p), old) << p << " was not replaced";
+  EXPECT_GT(fs::file_size(o.mesh), 84u);
+  EXPECT_EQ(read(o.npy).substr(0, 6), "\x93NUMPY");
+  EXPECT_NO_THROW((void)nlohmann::json::parse(read(o.sidecar)));
+  EXPECT_EQ(nlohmann::json::parse(read(o.report))["output"].get<std::string>(), o.mesh.string());
+  EXPECT_TRUE(leftovers(out.path()).empty()) << leftovers(out.path()).front();
+}
+
+TEST(NothingLost, ScanInterruptedWhileWritingTheReportKeepsMeshAndEvents) {
+  // scan writes the mesh, then the report, then commits the events file.
+  SF_NEED_SCENE();
+  if (shim().empty()) GTEST_SKIP() << "no C compiler (cc) to build the write-fault shim";
+  sftest::TempDir out("sf-lost-unit");
+  Precious keep;
+  for (const char* n : {"scan.stl", "scan.json", "events.jsonl"}) keep.add(out / n);
+  const std::vector<std::string> args = {"scan", scene().capture.string(), "-o", (out / "scan.stl").string(),
+                                         "--report", (out / "scan.json").string(), "--events",
+                                         (out / "events.jsonl").string(), "--force", "--min-frames", "5", "-q"};
+  bool saw_temporary = false;
+  Outcome r = run_cli(args,
+                      {{"LD_PRELOAD", shim().string()},
+                       {"SF_FAULT_DIR", out.path().string()},
+                       {"SF_FAULT_MODE", "slow"},
+                       {"SF_FAULT_SLEEP_MS", "0"},
+                       {"SF_FAULT_SLOW_NAME", ".scan.json.tmp-"},
+                       {"SF_FAULT_SLOW_NAME_MS", "3000"}},
+                      [&](pid_t pid) {
+                        saw_temporary = wait_for_temporary(out.path(), "scan.json", pid, 600s);
+                        std::this_thread::sleep_for(100ms);
+                        ::kill(pid, SIGINT);
+                      });
+  EXPECT_TRUE(saw_temporary) << "the write of scan.json was never observed";
+  EXPECT_TRUE(r.killed_by(SIGINT) || r.exited(130)) << r.describe();
+  keep.expect_untouched();
+  EXPECT_TRUE(leftovers(out.path()).empty()) << leftovers(out.path()).front();
+
+  // The same run uninterrupted replaces all three.
+  r = run_cli(args, {});
+  ASSERT_TRUE(r.exited(0)) << r.describe();
+  for (const auto& [p, old] : keep.files) EXPECT_NE(read(p), old) << p << " was not replaced";
+  EXPECT_EQ(nlohmann::json::parse(read(out / "scan.json"))["phase"], "complete");
+  EXPECT_TRUE(leftovers(out.path()).empty());
+}
+
+TEST(NothingLost, InterruptedSimulateLeavesNoTemporaryFolder) {
+  SF_NEED_SCENE();
+  if (shim().empty()) GTEST_SKIP() << "no C compiler (cc) to build the write-fault shim";
+  for (int sig : {SIGINT, SIGTERM}) {
+    sftest::TempDir out("sf-lost-sim");
+    bool saw_temporary = false;
+    Outcome r = run_cli({"simulate", (sftest::source_dir() / "data" / "spot.obj").string(), "-o",
+                         (out / "cap").string(), "--frames", "40", "-q"},
+                        {{"LD_PRELOAD", shim().string()},
+                         {"SF_FAULT_DIR", out.path().string()},
+                         {"SF_FAULT_MODE", "slow"},
+                         {"SF_FAULT_SLEEP_MS", "30"}},
+                        [&](pid_t pid) {
+                          saw_temporary = wait_for_temporary(out.path(), "cap", pid, 600s);
+                          std::this_thread::sleep_for(300ms);  // some frames written into it
+                          ::kill(pid, sig);
+                        });
+    EXPECT_TRUE(saw_temporary) << "simulate's temporary folder was never observed";
+    EXPECT_TRUE(r.killed_by(sig) || r.exited(130)) << r.describe();
+    EXPECT_FALSE(fs::exists(out / "cap"));
+    const auto left = leftovers_deep(out.path());
+    EXPECT_TRUE(left.empty()) << left.front();
+  }
+}
+
+TEST(NothingLost, OutputTransactionUndoesEarlierRenamesWhenOneFails) {
+  // b.txt's staged temporary disappears before the commit: its rename fails after a.txt's
+  // succeeded, and a.txt must be put back as it was; c.txt, new, must not appear.
+  sftest::TempDir out("sf-lost");
+  Precious keep;
+  keep.add(out / "a.txt");
+  keep.add(out / "b.txt");
+  {
+    scanforge::io::OutputTransaction tx;
+    scanforge::io::write_file_atomic(out / "a.txt", "new a\n");
+    scanforge::io::write_file_atomic(out / "b.txt", "new b\n");
+    scanforge::io::write_file_atomic(out / "c.txt", "new c\n");
+    for (const fs::path& p : leftovers(out.path()))
+      if (p.filename().string().rfind(".b.txt.tmp-", 0) == 0) fs::remove(p);
+    try {
+      tx.commit();
+      ADD_FAILURE() << "the commit succeeded without b.txt's temporary";
+    } catch (const scanforge::Error& e) {
+      EXPECT_NE(std::string(e.what()).find("b.txt"), std::string::npos) << e.what();
+    }
+  }
+  keep.expect_untouched();
+  EXPECT_FALSE(fs::exists(out / "c.txt"));
+  EXPECT_TRUE(leftovers(out.path()).empty()) << leftovers(out.path()).front();
 }

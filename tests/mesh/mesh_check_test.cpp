@@ -1,4 +1,5 @@
 // check_mesh on hand-built meshes whose answers are known analytically.
+#include <cstdio>
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 #include <oneapi/tbb/global_control.h>
@@ -282,14 +283,15 @@ TEST(CheckMesh, JsonHasEveryField) {
   EXPECT_EQ(j["problems"].size(), r.problems.size());
 }
 
-TEST(CheckMesh, LargeMeshIsFastAndThreadCountIndependent) {
+// Timing is printed, never asserted (the machines are shared; see BENCHMARKS.md).
+TEST(CheckMesh, LargeMeshIsThreadCountIndependent) {
   Mesh m = make_torus(1000, 500);  // 1 M triangles
   auto t0 = std::chrono::steady_clock::now();
   MeshCheckReport r = check_mesh(m);
   double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   EXPECT_TRUE(r.printable);
   EXPECT_EQ(r.component_reports[0].genus, 1);
-  EXPECT_LT(s, 10.0) << "check_mesh took " << s << " s for 1 M triangles";
+  std::printf("[ timing   ] check_mesh: %.3f s for 1 M triangles\n", s);
   std::string one;
   {
     tbb::global_control gc(tbb::global_control::max_allowed_parallelism, 1);
