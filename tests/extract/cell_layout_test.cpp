@@ -77,12 +77,17 @@ RawSurface emulate_kernels(const ExtractPlan& plan, const ExtractParams& params)
   return raw;
 }
 
+/// Bitwise equality of two equally long arrays (empty ones included: no memcmp on null).
+bool same_bytes(const std::vector<Vec3f>& a, const std::vector<Vec3f>& b) {
+  return a.size() == b.size() && (a.empty() || std::memcmp(a.data(), b.data(), a.size() * sizeof(Vec3f)) == 0);
+}
+
 void expect_same(const ExtractResult& a, const ExtractResult& b) {
   ASSERT_EQ(a.mesh.positions.size(), b.mesh.positions.size());
   ASSERT_EQ(a.mesh.triangles.size(), b.mesh.triangles.size());
   ASSERT_EQ(a.mesh.normals.size(), b.mesh.normals.size());
-  EXPECT_EQ(0, std::memcmp(a.mesh.positions.data(), b.mesh.positions.data(), a.mesh.positions.size() * sizeof(Vec3f)));
-  EXPECT_EQ(0, std::memcmp(a.mesh.normals.data(), b.mesh.normals.data(), a.mesh.normals.size() * sizeof(Vec3f)));
+  EXPECT_TRUE(same_bytes(a.mesh.positions, b.mesh.positions));
+  EXPECT_TRUE(same_bytes(a.mesh.normals, b.mesh.normals));
   EXPECT_TRUE(a.mesh.triangles == b.mesh.triangles);
   EXPECT_EQ(a.stats.cells_visited, b.stats.cells_visited);
   EXPECT_EQ(a.stats.ambiguous_faces, b.stats.ambiguous_faces);
