@@ -164,7 +164,9 @@ ReconstructReport reconstruct(const ReconstructOptions& opt, const ProgressFn& p
     if (progress) progress("integrate", double(rep.frames_read) / double(total));
   }
   rep.stage_seconds["integrate"] = seconds_since(t1);
-  rep.stage_seconds["integrate_kernels"] = integrate_only;
+  // Kernel time is measured per frame in the single fusion pass; the two-pass fusion of src/refine
+  // interleaves model sampling with integration, so it reports only the whole stage.
+  if (!refine.enabled()) rep.stage_seconds["integrate_kernels"] = integrate_only;
   if (rep.frames_integrated == 0)
     throw Error(ErrorKind::invalid_input, opt.input.string() + ": no frame could be integrated: " +
                                               std::to_string(rep.frames_read) +
