@@ -59,6 +59,7 @@
 
 #include "extract/extract_cpu.hpp"
 #include "extract/extract_plan.hpp"
+#include "extract/mc_blocks.hpp"
 #include "extract/mc_cell.hpp"
 #include "scanforge/error.hpp"
 
@@ -85,7 +86,7 @@ struct BlockCount {
   std::size_t ambiguous = 0;
   std::uint16_t face_vertex[kFaceCells];  // first block-local vertex of each low-face cell
   std::uint8_t face_mask[kFaceCells];     // its owned crossed edges (bit = axis)
-  /// Cells with surface, in cell order: cell index | configuration << 9 | face bits << 17.
+  /// Cells with surface, in cell order: cell index | mc::pack_info(configuration, face bits) << 9.
   std::vector<std::uint32_t> surface_cells;
 };
 
@@ -151,7 +152,7 @@ void count_block(const ExtractPlan& plan, std::size_t rank, BlockCount& c, Block
         nv += std::uint32_t(cc.vertices);
         nt += std::uint32_t(cc.triangles);
         ambiguous += std::size_t(cc.ambiguous_low);
-        c.surface_cells.push_back(std::uint32_t(ci) | (cc.config << 9) | (cc.bits << 17));
+        c.surface_cells.push_back(std::uint32_t(ci) | (std::uint32_t(mc::pack_info(cc.config, cc.bits)) << 9));
       }
     }
   c.vertices = nv;
@@ -206,18 +207,6 @@ struct CpuResolve {
   }
 };
 
-/// The class of a surface cell from its packed entry (the fields emit_cell reads).
-inline mc::CellClass unpack_cell(const mc::Tables& T, std::uint32_t packed) {
-  mc::CellClass cc;
-  cc.config = (packed >> 9) & 255u;
-  cc.bits = packed >> 17;
-  cc.case_index = T.case_base[cc.config] + int(cc.bits);
-  cc.mask = mc::owned_edge_mask(cc.config);
-  cc.vertices = int(mc::popcount3(cc.mask)) + T.cases[cc.case_index].centre_count;
-  cc.triangles = T.cases[cc.case_index].triangle_count;
-  return cc;
-}
-
 /// Emit pass for active block `rank`: writes its vertices and triangles into the mesh.
 void emit_block(const ExtractPlan& plan, const Output& out, std::size_t rank, bool normals, BlockScratch& s) {
   const BlockCount& bc = out.counts[rank];
@@ -229,7 +218,7 @@ void emit_block(const ExtractPlan& plan, const Output& out, std::size_t rank, bo
   std::uint32_t nv = 0;
   for (std::uint32_t packed : bc.surface_cells) {
     const int ci = int(packed & 511u);
-    const mc::CellClass cc = unpack_cell(T, packed);
+    const mc::CellClass cc = mc::class_from_info(T, std::uint16_t(packed >> 9));
     s.cell_vertex[ci] = std::uint16_t(nv);
     s.cell_mask[ci] = std::uint8_t(cc.mask);
     nv += std::uint32_t(cc.vertices);
@@ -240,7 +229,7 @@ void emit_block(const ExtractPlan& plan, const Output& out, std::size_t rank, bo
   std::uint64_t t_next = out.tbase[rank];
   for (std::uint32_t packed : bc.surface_cells) {
     const int ci = int(packed & 511u);
-    const mc::CellClass cc = unpack_cell(T, packed);
+    const mc::CellClass cc = mc::class_from_info(T, std::uint16_t(packed >> 9));
     if (!mc::emit_cell(T, frame, ci & 7, (ci >> 3) & 7, ci >> 6, cc, vb + s.cell_vertex[ci], t_next, out.mesh, resolve))
       throw Error(ErrorKind::internal, "extract: a triangle refers to a vertex no cell created (bug)");
     t_next += std::uint64_t(cc.triangles);

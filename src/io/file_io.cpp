@@ -105,6 +105,22 @@ constexpr int kIdle = 0, kCommitting = 1, kRemoving = 2;
 std::atomic<int> g_commit_state{kIdle};
 static_assert(std::atomic<int>::is_always_lock_free);
 
+/// Holds g_commit_state at kCommitting for its lifetime (renames of registered temporaries),
+/// waiting while a signal handler removes them; the caller has SIGINT and SIGTERM blocked.
+class CommitGuard {
+ public:
+  CommitGuard() {
+    int idle = kIdle;
+    while (!g_commit_state.compare_exchange_weak(idle, kCommitting)) {
+      idle = kIdle;  // a handler is removing the temporaries: the renames then fail, none done
+      ::sched_yield();
+    }
+  }
+  ~CommitGuard() { g_commit_state.store(kIdle); }
+  CommitGuard(const CommitGuard&) = delete;
+  CommitGuard& operator=(const CommitGuard&) = delete;
+};
+
 // The open OutputTransaction (if any): nesting depth and the files staged for it.
 struct Staged {
   fs::path tmp, final;
@@ -176,11 +192,7 @@ void OutputTransaction::commit() {
   int failed_errno = 0;
   {
     SignalsBlocked blocked;  // this thread; handlers on other threads wait for g_commit_state
-    int idle = 0;
-    while (!g_commit_state.compare_exchange_weak(idle, kCommitting)) {
-      idle = 0;  // a handler is removing the temporaries: the renames below then fail, none done
-      ::sched_yield();
-    }
+    CommitGuard guard;
     for (std::size_t i = 0; i < n; ++i) {
       // 1: backed up; 0: no such file before; 2: exists, but cannot be linked (no hard links
       // on this file system): not restorable, and then not removed on undo either.
@@ -208,7 +220,6 @@ void OutputTransaction::commit() {
     for (std::size_t i = 0; i < n; ++i) {
       if (had_backup[i] == 1) ::unlink(backup[i].c_str());  // the old file's second name
     }
-    g_commit_state.store(kIdle);
   }
   std::string failure;
   if (failed_at < n)
@@ -280,17 +291,12 @@ bool TemporaryFolder::rename_into_place(const fs::path& target, std::error_code&
   int failed = 0;
   {
     SignalsBlocked blocked;
-    int idle = kIdle;
-    while (!g_commit_state.compare_exchange_weak(idle, kCommitting)) {
-      idle = kIdle;  // a handler is removing it: the rename below then fails
-      ::sched_yield();
-    }
+    CommitGuard guard;
     if (::rename(path_.c_str(), target.c_str()) != 0) {
       failed = errno;
     } else {
       unregister_folder(registered_);  // in place: no longer a temporary
     }
-    g_commit_state.store(kIdle);
   }
   ec = failed ? std::error_code(failed, std::generic_category()) : std::error_code();
   return failed == 0;

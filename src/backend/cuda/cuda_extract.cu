@@ -160,12 +160,6 @@ class Event {
   cudaEvent_t e_{};
 };
 
-template <class T>
-void download(std::vector<T>& dst, const DeviceBuffer<T>& src, std::size_t n, cudaStream_t s) {
-  extract_detail::resize_fresh(dst, n);
-  if (n) SF_CUDA(cudaMemcpyAsync(dst.data(), src.get(), n * sizeof(T), cudaMemcpyDeviceToHost, s));
-}
-
 }  // namespace
 
 extract_detail::RawSurface extract_cells(const extract_detail::ExtractPlan& plan, const ExtractParams& params) {
@@ -276,7 +270,8 @@ extract_detail::RawSurface extract_cells(const extract_detail::ExtractPlan& plan
   extract_detail::resize_fresh(raw.mesh.triangles, nt);
   SF_CUDA(cudaMemcpyAsync(raw.mesh.triangles.data(), tris.get(), nt * 3 * sizeof(std::uint32_t),
                           cudaMemcpyDeviceToHost, stream));
-  download(raw.flags, flags, nv, stream);
+  extract_detail::resize_fresh(raw.flags, nv);
+  SF_CUDA(cudaMemcpyAsync(raw.flags.data(), flags.get(), nv, cudaMemcpyDeviceToHost, stream));
   unsigned long long amb = 0;
   unsigned err = 0;
   SF_CUDA(cudaMemcpyAsync(&amb, counters.get(), sizeof amb, cudaMemcpyDeviceToHost, stream));
