@@ -5,6 +5,7 @@
 
 #include <CLI/CLI.hpp>
 #include <csignal>
+#include <malloc.h>
 #include <cstdio>
 #include <cstring>
 #include <algorithm>
@@ -54,6 +55,11 @@ void print_error(const std::string& message) { std::fprintf(stderr, "scanforge: 
 
 int main(int argc, char** argv) {
   using namespace scanforge;
+  // One run, a few large arrays freed and allocated again stage after stage (volume, cell
+  // samples, mesh, check): keep freed memory in the heap for reuse instead of unmapping it and
+  // faulting fresh pages in again (measured: ~10% of `scanforge mesh V.npy -o out.stl`).
+  mallopt(M_MMAP_THRESHOLD, 1 << 30);
+  mallopt(M_TRIM_THRESHOLD, 1 << 30);
   std::signal(SIGINT, cli::on_signal);
   std::signal(SIGTERM, cli::on_signal);
   std::signal(SIGXFSZ, SIG_IGN);  // a file-size limit must surface as EFBIG, not kill us mid-write

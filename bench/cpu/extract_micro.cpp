@@ -3,11 +3,15 @@
 // (FNV-1a 64) of the mesh arrays, so that a change to src/extract can be timed without
 // process start-up and .npy decoding, and checked to give the same bytes.
 //
-//   extract_micro V.npy [--repeats N] [--threads N] [--no-normals] [--keep-all] [--stages] [--dump FILE]
+//   extract_micro V.npy [--repeats N] [--threads N] [--no-normals] [--keep-all] [--stages] [--finish]
+//                 [--dump FILE]
 //
 // --dump writes the raw arrays (positions, normals, triangles) for a byte-exact comparison.
 // With --stages it also times the three stages separately (plan: checks, policy-filled field,
-// active blocks; cells: count / scan / emit; finish: cleanup and statistics).
+// active blocks; cells: count / scan / emit; finish: cleanup and statistics). With --finish
+// it times the steps after extraction that `scanforge mesh V.npy -o out.stl` runs before the
+// file is written: the printer transform, the final check_mesh and the STL encoding (bytes in
+// memory).
 // A CMake target of bench/ (build/extract_micro); bench/cpu/run.sh builds and runs it.
 #include <oneapi/tbb/global_control.h>
 
@@ -24,9 +28,28 @@
 #include "extract/extract_cpu.hpp"
 #include "scanforge/error.hpp"
 #include "scanforge/extract.hpp"
+#include "scanforge/mesh.hpp"
+#include "scanforge/pipeline.hpp"
 #include "scanforge/volume.hpp"
 
 namespace {
+using Clock = std::chrono::steady_clock;
+
+/// Per-step times of repeated runs of three consecutive steps; prints medians in ms.
+struct ThreeSteps {
+  std::vector<double> t[3];
+  void add(Clock::time_point t0, Clock::time_point t1, Clock::time_point t2, Clock::time_point t3) {
+    t[0].push_back(std::chrono::duration<double>(t1 - t0).count());
+    t[1].push_back(std::chrono::duration<double>(t2 - t1).count());
+    t[2].push_back(std::chrono::duration<double>(t3 - t2).count());
+  }
+  double median_ms(int k) const {
+    std::vector<double> v = t[k];
+    std::sort(v.begin(), v.end());
+    return 1e3 * v[v.size() / 2];
+  }
+};
+
 std::uint64_t fnv(const void* data, std::size_t n, std::uint64_t h) {
   const auto* p = static_cast<const unsigned char*>(data);
   for (std::size_t i = 0; i < n; ++i) {
@@ -44,7 +67,7 @@ int main(int argc, char** argv) {
   }
   std::string vol_path = argv[1], dump;
   int repeats = 10, threads = 0;
-  bool stages = false;
+  bool stages = false, finish = false;
   scanforge::ExtractParams params;
   for (int i = 2; i < argc; ++i) {
     const std::string a = argv[i];
@@ -54,6 +77,7 @@ int main(int argc, char** argv) {
     else if (a == "--keep-all") params.keep_all = true;
     else if (a == "--dump" && i + 1 < argc) dump = argv[++i];
     else if (a == "--stages") stages = true;
+    else if (a == "--finish") finish = true;
     else {
       std::fprintf(stderr, "extract_micro: unknown argument %s\n", a.c_str());
       return 2;
@@ -85,8 +109,7 @@ int main(int argc, char** argv) {
                 r.stats.area_closed_box_m2, r.stats.ambiguous_faces, r.stats.components_kept,
                 r.stats.components_dropped);
     if (stages) {
-      using Clock = std::chrono::steady_clock;
-      std::vector<double> tp, tc, tf;
+      ThreeSteps st;
       for (int i = 0; i < repeats; ++i) {
         const auto t0 = Clock::now();
         const auto plan = scanforge::extract_detail::plan_extraction(vol, params);
@@ -94,16 +117,26 @@ int main(int argc, char** argv) {
         auto raw = scanforge::extract_cells_cpu(plan, params);
         const auto t2 = Clock::now();
         const auto res = scanforge::extract_detail::finish_extraction(plan, std::move(raw), params);
-        const auto t3 = Clock::now();
-        tp.push_back(std::chrono::duration<double>(t1 - t0).count());
-        tc.push_back(std::chrono::duration<double>(t2 - t1).count());
-        tf.push_back(std::chrono::duration<double>(t3 - t2).count());
+        st.add(t0, t1, t2, Clock::now());
       }
-      auto med = [](std::vector<double> v) {
-        std::sort(v.begin(), v.end());
-        return 1e3 * v[v.size() / 2];
-      };
-      std::printf("extract_micro stages (median ms): plan %.2f cells %.2f finish %.2f\n", med(tp), med(tc), med(tf));
+      std::printf("extract_micro stages (median ms): plan %.2f cells %.2f finish %.2f\n", st.median_ms(0),
+                  st.median_ms(1), st.median_ms(2));
+    }
+    if (finish) {
+      ThreeSteps st;
+      std::size_t bytes = 0;
+      bool printable = true;
+      for (int i = 0; i < repeats; ++i) {
+        const auto t0 = Clock::now();
+        const scanforge::Mesh out = scanforge::transformed(m, scanforge::printer_transform(m, {0, 1, 0}), 1000.0);
+        const auto t1 = Clock::now();
+        printable = printable && scanforge::check_mesh(out).printable;
+        const auto t2 = Clock::now();
+        bytes = scanforge::encode_mesh(out, scanforge::MeshFormat::stl).size();
+        st.add(t0, t1, t2, Clock::now());
+      }
+      std::printf("extract_micro finish (median ms): transform %.2f check %.2f encode_stl %.2f (%zu bytes, %s)\n",
+                  st.median_ms(0), st.median_ms(1), st.median_ms(2), bytes, printable ? "printable" : "NOT PRINTABLE");
     }
     if (!dump.empty()) {
       std::ofstream out(dump, std::ios::binary);

@@ -4,6 +4,7 @@
 #include <array>
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -41,6 +42,11 @@ std::string encode_mesh(const Mesh& mesh, MeshFormat format);
 /// `path` is untouched, and Error(io) says what happened.
 void write_mesh(const std::filesystem::path& path, const Mesh& mesh);
 void write_mesh(const std::filesystem::path& path, const Mesh& mesh, MeshFormat format);
+/// As above, and calls `before_commit` once every byte is in the temporary file, before it is
+/// fsync'ed and renamed over `path`: an exception from it removes the temporary, leaves `path`
+/// untouched and propagates (for a check that runs while the file is being written).
+void write_mesh(const std::filesystem::path& path, const Mesh& mesh, MeshFormat format,
+                const std::function<void()>& before_commit);
 
 /// Per connected component (triangles connected through shared edges).
 struct MeshComponentReport {

@@ -24,6 +24,40 @@ static_assert(sizeof(Voxel) == 8, "voxels are 8 bytes");
 
 constexpr int kBlockSide = 8;  ///< voxels per block side
 
+namespace volume_detail {
+/// Allocator of the voxel array: asks the kernel for transparent huge pages on large arrays
+/// (a 156^3 volume is 7,400 page faults in 4 KiB pages, 15 in 2 MiB ones) and leaves
+/// default construction to the owner, so that a loader can read voxels straight into fresh
+/// memory instead of writing every voxel twice. TsdfVolume always writes every voxel.
+template <class T>
+struct VoxelAllocator {
+  using value_type = T;
+  VoxelAllocator() = default;
+  template <class U>
+  VoxelAllocator(const VoxelAllocator<U>&) {}
+  T* allocate(std::size_t n);
+  void deallocate(T* p, std::size_t n);
+  template <class U>
+  void construct(U*) {}  // no value initialisation: see TsdfVolume's constructors
+  template <class U, class... A>
+  void construct(U* p, A&&... a) {
+    ::new (static_cast<void*>(p)) U(static_cast<A&&>(a)...);
+  }
+  template <class U>
+  bool operator==(const VoxelAllocator<U>&) const { return true; }
+};
+void* allocate_voxel_bytes(std::size_t bytes);
+void free_voxel_bytes(void* p, std::size_t bytes);
+template <class T>
+T* VoxelAllocator<T>::allocate(std::size_t n) {
+  return static_cast<T*>(allocate_voxel_bytes(n * sizeof(T)));
+}
+template <class T>
+void VoxelAllocator<T>::deallocate(T* p, std::size_t n) {
+  free_voxel_bytes(p, n * sizeof(T));
+}
+}  // namespace volume_detail
+
 struct VolumeGeometry {
   Vec3d origin_m;            ///< world position of voxel (0,0,0)'s centre
   double voxel_size_m = 0.002;
@@ -47,7 +81,12 @@ VolumeGeometry geometry_for_box(const Box3d& box, double voxel_size_m, std::size
 class TsdfVolume {
  public:
   TsdfVolume() = default;
+  /// Every voxel (1, 0), no block touched or seen empty.
   explicit TsdfVolume(const VolumeGeometry& g);
+  struct Uninitialized {};
+  /// Voxel values unspecified (blocks as above): for a loader that writes every voxel before
+  /// anything reads one.
+  TsdfVolume(const VolumeGeometry& g, Uninitialized);
   const VolumeGeometry& geometry() const { return geom_; }
   std::size_t index(int x, int y, int z) const {
     return std::size_t(x) + std::size_t(geom_.nx) * (std::size_t(y) + std::size_t(geom_.ny) * z);
@@ -71,7 +110,7 @@ class TsdfVolume {
 
  private:
   VolumeGeometry geom_;
-  std::vector<Voxel> voxels_;
+  std::vector<Voxel, volume_detail::VoxelAllocator<Voxel>> voxels_;
   std::vector<std::uint8_t> touched_;
   std::vector<std::uint8_t> free_;
 };

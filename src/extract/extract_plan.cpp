@@ -4,8 +4,6 @@
 #include <oneapi/tbb/blocked_range.h>
 #include <oneapi/tbb/parallel_for.h>
 
-#include <sys/mman.h>
-
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -18,20 +16,6 @@ namespace scanforge::extract_detail {
 using mc::kCB;
 using mc::kG;
 using mc::kGS;
-
-void resize_fresh_bytes(void* data, std::size_t bytes) {
-#ifdef MADV_HUGEPAGE
-  constexpr std::uintptr_t kHuge = std::uintptr_t(2) << 20;
-  if (bytes >= 2 * kHuge) {
-    const auto begin = reinterpret_cast<std::uintptr_t>(data);
-    const std::uintptr_t a = (begin + kHuge - 1) & ~(kHuge - 1), e = (begin + bytes) & ~(kHuge - 1);
-    if (e > a) (void)madvise(reinterpret_cast<void*>(a), e - a, MADV_HUGEPAGE);  // advice only
-  }
-#else
-  (void)data;
-  (void)bytes;
-#endif
-}
 
 mc::BlockFrame ExtractPlan::frame(std::size_t rank, const float* val, const std::uint8_t* unobs, bool normals) const {
   mc::BlockFrame f{};

@@ -15,6 +15,7 @@
 #include "extract/mc_tables.hpp"
 #include "scanforge/extract.hpp"
 #include "scanforge/volume.hpp"
+#include "util/huge_pages.hpp"
 
 namespace scanforge::extract_detail {
 
@@ -64,14 +65,12 @@ struct RawSurface {
 /// component cleanup and statistics: the same for every backend.
 ExtractResult finish_extraction(const ExtractPlan& plan, RawSurface&& raw, const ExtractParams& params);
 
-/// v.resize(n), asking the kernel for transparent huge pages first when the array is large:
-/// output arrays are written once right after allocation, and on a virtual machine one page
-/// fault per 4 KiB page was a measurable share of the extraction (perf: ~5%).
-void resize_fresh_bytes(void* data, std::size_t bytes);
+/// v.resize(n), asking the kernel for transparent huge pages first when the array is large
+/// (util/huge_pages.hpp): output arrays are written once right after allocation.
 template <class T>
 void resize_fresh(std::vector<T>& v, std::size_t n) {
   v.reserve(n);
-  resize_fresh_bytes(v.data(), n * sizeof(T));
+  util::advise_huge_pages(v.data(), n * sizeof(T));
   v.resize(n);
 }
 

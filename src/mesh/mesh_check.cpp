@@ -12,9 +12,9 @@
 // included, so that a non-manifold edge is reported once, as an edge, and not again through
 // its two end vertices.
 //
-// Sorting instead of hashing keeps this O(n log n) with small constants for millions of
-// triangles, and the result is independent of the thread count: the sort keys are unique and
-// every sum runs in triangle order.
+// A counting sort on the smaller vertex instead of hashing keeps this linear for meshes whose
+// vertices have a bounded number of edges, and the result is independent of the thread count:
+// the sort keys are unique and every sum runs in triangle order.
 //
 // Triangles with a repeated vertex index are reported as degenerate and left out of the
 // topology (edges, fans, components, Euler characteristic): their "edges" would be loops.
@@ -141,25 +141,42 @@ MeshCheckReport check_mesh(const Mesh& mesh) {
       if (keys[i].bits == keys[i - 1].bits) ++r.coincident_vertices;  // each extra copy
   }
 
-  // --- Half-edges, sorted so that the uses of each edge are adjacent -----------------------
+  // --- Half-edges, ordered by (key, half-edge) so that the uses of each edge are adjacent ----
+  // A counting sort on the smaller vertex (linear, one bucket per vertex, filled in half-edge
+  // order), then each bucket ordered by the larger vertex: the same order as a full sort of
+  // (key, he), for a fraction of its cost, since a vertex has only a handful of edges.
   std::vector<HalfEdge> edges;
   {
-    std::size_t n = 0;
-    for (std::size_t t = 0; t < F; ++t) n += topo[t] ? 3 : 0;
-    edges.reserve(n);
-  }
-  for (std::size_t t = 0; t < F; ++t) {
-    if (!topo[t]) continue;
-    const auto& tri = mesh.triangles[t];
-    for (int c = 0; c < 3; ++c) {
-      std::uint64_t a = tri[c], b = tri[(c + 1) % 3];
-      std::uint64_t key = a < b ? (a << 32) | b : (b << 32) | a;
-      edges.push_back({key, std::uint32_t(3 * t + c)});
+    std::vector<std::uint32_t> start(V + 1, 0);
+    for (std::size_t t = 0; t < F; ++t) {
+      if (!topo[t]) continue;
+      const auto& tri = mesh.triangles[t];
+      for (int c = 0; c < 3; ++c) ++start[std::min(tri[c], tri[(c + 1) % 3]) + 1];
+    }
+    for (std::size_t v = 0; v < V; ++v) start[v + 1] += start[v];
+    edges.resize(start[V]);
+    std::vector<std::uint32_t> fill(start.begin(), start.end() - 1);
+    for (std::size_t t = 0; t < F; ++t) {
+      if (!topo[t]) continue;
+      const auto& tri = mesh.triangles[t];
+      for (int c = 0; c < 3; ++c) {
+        const std::uint64_t a = tri[c], b = tri[(c + 1) % 3];
+        const std::uint64_t lo = std::min(a, b);
+        edges[fill[lo]++] = {(lo << 32) | std::max(a, b), std::uint32_t(3 * t + c)};
+      }
+    }
+    auto less = [](const HalfEdge& x, const HalfEdge& y) { return x.key != y.key ? x.key < y.key : x.he < y.he; };
+    for (std::size_t v = 0; v < V; ++v) {
+      HalfEdge* b = edges.data() + start[v];
+      HalfEdge* e = edges.data() + start[v + 1];
+      if (e - b <= 16) {  // insertion sort; half-edges arrive in he order, so ties stay ordered
+        for (HalfEdge* i = b + 1; i < e; ++i)
+          for (HalfEdge* j = i; j > b && less(*j, *(j - 1)); --j) std::swap(*j, *(j - 1));
+      } else {
+        std::sort(b, e, less);
+      }
     }
   }
-  tbb::parallel_sort(edges.begin(), edges.end(), [](const HalfEdge& x, const HalfEdge& y) {
-    return x.key != y.key ? x.key < y.key : x.he < y.he;
-  });
 
   auto from_vertex = [&](std::uint32_t he) { return mesh.triangles[he / 3][he % 3]; };
   auto next_corner = [](std::uint32_t he) { return 3 * (he / 3) + (he % 3 + 1) % 3; };

@@ -147,10 +147,14 @@ inline T load_be(const char* p) {
   return v;
 }
 template <class T>
-inline void append_le(std::string& out, T v) {
+inline void store_le(char* out, T v) {
   if constexpr (std::endian::native == std::endian::big) v = byteswap_value(v);
+  std::memcpy(out, &v, sizeof(T));
+}
+template <class T>
+inline void append_le(std::string& out, T v) {
   char b[sizeof(T)];
-  std::memcpy(b, &v, sizeof(T));
+  store_le(b, v);
   out.append(b, sizeof(T));
 }
 

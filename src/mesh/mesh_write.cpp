@@ -73,24 +73,31 @@ void validate_for_writing(const Mesh& mesh, MeshFormat format, const std::string
 }
 
 void encode_stl(const Mesh& mesh, const Sink& sink) {
-  ChunkWriter w(sink);
-  std::string& b = w.buf();
   std::string header = "ScanForge binary STL (facet normals computed from the triangles)";
   header.resize(80, ' ');
-  b += header;
-  meshio::append_le<std::uint32_t>(b, std::uint32_t(mesh.triangles.size()));
-  for (const auto& t : mesh.triangles) {
-    const Vec3f& a = mesh.positions[t[0]];
-    const Vec3f& c1 = mesh.positions[t[1]];
-    const Vec3f& c2 = mesh.positions[t[2]];
-    Vec3d n = normalized(cross(to_d(c1) - to_d(a), to_d(c2) - to_d(a)));
-    for (double x : {n.x, n.y, n.z}) meshio::append_le<float>(b, float(x));
-    for (const Vec3f* p : {&a, &c1, &c2})
-      for (int k = 0; k < 3; ++k) meshio::append_le<float>(b, (*p)[k]);
-    meshio::append_le<std::uint16_t>(b, 0);
-    w.maybe_flush();
+  meshio::append_le<std::uint32_t>(header, std::uint32_t(mesh.triangles.size()));
+  sink(header);
+  // 50-byte records written in place, a batch of triangles per chunk handed to the sink.
+  constexpr std::size_t kRecord = 50, kBatch = std::size_t(1) << 14;
+  const std::size_t F = mesh.triangles.size();
+  std::string buf;
+  for (std::size_t t0 = 0; t0 < F; t0 += kBatch) {
+    const std::size_t n = std::min(kBatch, F - t0);
+    buf.resize(n * kRecord);
+    char* o = buf.data();
+    for (std::size_t i = 0; i < n; ++i, o += kRecord) {
+      const auto& t = mesh.triangles[t0 + i];
+      const Vec3f& a = mesh.positions[t[0]];
+      const Vec3f& c1 = mesh.positions[t[1]];
+      const Vec3f& c2 = mesh.positions[t[2]];
+      const Vec3d nd = normalized(cross(to_d(c1) - to_d(a), to_d(c2) - to_d(a)));
+      const float rec[12] = {float(nd.x), float(nd.y), float(nd.z), a.x, a.y, a.z, c1.x, c1.y, c1.z, c2.x, c2.y, c2.z};
+      for (int k = 0; k < 12; ++k) meshio::store_le<float>(o + 4 * k, rec[k]);
+      o[48] = 0;  // attribute byte count
+      o[49] = 0;
+    }
+    sink(buf);
   }
-  w.flush();
 }
 
 void encode_obj(const Mesh& mesh, const Sink& sink) {
@@ -211,6 +218,7 @@ MeshFormat mesh_format_from_path(const std::filesystem::path& path) {
 std::string encode_mesh(const Mesh& mesh, MeshFormat format) {
   validate_for_writing(mesh, format, "mesh");
   std::string out;
+  if (format == MeshFormat::stl) out.reserve(84 + 50 * mesh.triangles.size());  // the exact size
   Sink sink = [&out](std::string_view s) { out.append(s); };
   encode_to(mesh, format, sink);
   return out;
@@ -221,10 +229,16 @@ void write_mesh(const std::filesystem::path& path, const Mesh& mesh) {
 }
 
 void write_mesh(const std::filesystem::path& path, const Mesh& mesh, MeshFormat format) {
+  write_mesh(path, mesh, format, [] {});
+}
+
+void write_mesh(const std::filesystem::path& path, const Mesh& mesh, MeshFormat format,
+                const std::function<void()>& before_commit) {
   validate_for_writing(mesh, format, path.string());  // before any file exists
   io::AtomicFile file(path);
   Sink sink = [&file](std::string_view s) { file.write(s); };
   encode_to(mesh, format, sink);
+  before_commit();
   file.commit();
 }
 

@@ -10,6 +10,7 @@
 #include "scanforge/error.hpp"
 #include "scanforge/mesh.hpp"
 #include "scanforge/pipeline.hpp"
+#include "pipeline/verified_write.hpp"
 
 namespace scanforge {
 namespace {
@@ -83,17 +84,10 @@ FinishReport finish_volume(const TsdfVolume& volume, const FinishOptions& opt) {
   } else {
     out = transformed(ex.mesh, printer_transform(ex.mesh, opt.up_in_volume), 1000.0);
   }
-  if (opt.verify) {
-    MeshCheckReport chk = check_mesh(out);
-    if (!chk.printable) {
-      std::string why;
-      for (const auto& p : chk.problems) why += (why.empty() ? "" : "; ") + p;
-      throw Error(ErrorKind::internal,
-                  opt.output.string() + ": not written: the extracted mesh failed its final check (" + why +
-                      "); please report this as a bug with the input");
-    }
-  }
-  write_mesh(opt.output, out, fmt);
+  if (opt.verify)
+    pipeline_detail::write_verified_mesh(opt.output, out, fmt);
+  else
+    write_mesh(opt.output, out, fmt);
   rep.write_s = seconds_since(t1);
   rep.vertices = out.positions.size();
   rep.triangles = out.triangles.size();

@@ -21,6 +21,7 @@
 #include "scanforge/mesh.hpp"
 #include "scanforge/pipeline.hpp"
 #include "scanforge/session.hpp"
+#include "pipeline/verified_write.hpp"
 #include "session/session_internal.hpp"
 
 namespace scanforge {
@@ -478,15 +479,7 @@ std::filesystem::path ScanSession::finish(const std::filesystem::path& output, b
                                  : transformed(ex.mesh, printer_transform(ex.mesh, Vec3d{0, 0, 1}), 1000.0);
     ex.mesh = Mesh{};
     progress(0.7);
-    const MeshCheckReport chk = check_mesh(out);
-    if (!chk.printable) {
-      std::string why;
-      for (const auto& p : chk.problems) why += (why.empty() ? "" : "; ") + p;
-      throw Error(ErrorKind::internal, output.string() + ": not written: the extracted mesh failed its final check (" +
-                                           why + "); please report this as a bug with the input");
-    }
-    progress(0.85);
-    write_mesh(output, out, fmt);
+    pipeline_detail::write_verified_mesh(output, out, fmt);  // checked while written
     fr.write_s = std::chrono::duration<double>(Clock::now() - t1).count();
     fr.vertices = out.positions.size();
     fr.triangles = out.triangles.size();

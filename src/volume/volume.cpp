@@ -1,11 +1,14 @@
 // The dense TSDF volume: storage, geometry from a box, and the memory budget check that runs
 // before any allocation.
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <new>
 #include <string>
 
 #include "scanforge/error.hpp"
 #include "scanforge/volume.hpp"
+#include "util/huge_pages.hpp"
 
 namespace scanforge {
 
@@ -55,13 +58,29 @@ VolumeGeometry geometry_for_box(const Box3d& box, double voxel_size_m, std::size
   return g;
 }
 
-TsdfVolume::TsdfVolume(const VolumeGeometry& g) : geom_(g) {
+TsdfVolume::TsdfVolume(const VolumeGeometry& g) : TsdfVolume(g, Uninitialized{}) {
+  std::fill(voxels_.begin(), voxels_.end(), Voxel{});
+}
+
+TsdfVolume::TsdfVolume(const VolumeGeometry& g, Uninitialized) : geom_(g) {
   if (g.nx <= 0 || g.ny <= 0 || g.nz <= 0 || !(g.voxel_size_m > 0))
     throw Error(ErrorKind::invalid_input, "invalid volume geometry");
-  voxels_.assign(g.voxel_count(), Voxel{});
+  voxels_.resize(g.voxel_count());  // VoxelAllocator: no per-voxel initialisation
   touched_.assign(g.block_count(), 0);
   free_.assign(g.block_count(), 0);
 }
+
+namespace volume_detail {
+
+void* allocate_voxel_bytes(std::size_t bytes) {
+  void* p = ::operator new(bytes, std::align_val_t(64));
+  util::advise_huge_pages(p, bytes);
+  return p;
+}
+
+void free_voxel_bytes(void* p, std::size_t) { ::operator delete(p, std::align_val_t(64)); }
+
+}  // namespace volume_detail
 
 void TsdfVolume::mark_all_touched() { touched_.assign(geom_.block_count(), 1); }
 

@@ -7,6 +7,7 @@
 // eval'ed), dtype, order and shape are checked, the volume's size is checked against
 // limits.max_volume_bytes and against the file's length before any allocation, and every
 // voxel is validated after reading (finite tsdf, finite non-negative weight).
+#include <algorithm>
 #include <array>
 #include <bit>
 #include <cmath>
@@ -17,6 +18,8 @@
 #include <vector>
 
 #include <nlohmann/json.hpp>
+#include <oneapi/tbb/blocked_range.h>
+#include <oneapi/tbb/parallel_reduce.h>
 
 #include "io/file_io.hpp"
 #include "io/json_limited.hpp"
@@ -343,7 +346,7 @@ TsdfVolume make_volume(const NpyLayout& L, const Sidecar& side) {
   g.nz = int(L.nz);
   g.origin_m = side.origin_m;
   g.voxel_size_m = side.voxel_size_m;
-  return TsdfVolume(g);
+  return TsdfVolume(g, TsdfVolume::Uninitialized{});  // every voxel is read next
 }
 
 /// Restores the block maps from the sidecar (after validate_voxels marked every block touched).
@@ -352,18 +355,26 @@ void apply_block_maps(TsdfVolume& vol, const Sidecar& side, const fs::path& side
   if (!side.free_hex.empty()) hex_to_blocks(side.free_hex, vol.free_blocks(), sidecar, "free_blocks_hex");
 }
 
-/// Every voxel must hold a finite tsdf and a finite, non-negative weight.
+/// Every voxel must hold a finite tsdf and a finite, non-negative weight. Checked in parallel;
+/// the message names the first bad voxel in storage order whatever the thread count.
 void validate_voxels(TsdfVolume& vol, const NpyLayout& L, const fs::path& p) {
   const Voxel* v = vol.data();
-  const std::uint64_t nx = L.nx, ny = L.ny;
-  for (std::size_t i = 0; i < vol.size(); ++i) {
+  auto ok = [](const Voxel& x) { return std::isfinite(x.tsdf) && std::isfinite(x.weight) && x.weight >= 0.0f; };
+  const std::size_t first_bad = tbb::parallel_reduce(
+      tbb::blocked_range<std::size_t>(0, vol.size(), std::size_t(1) << 16), vol.size(),
+      [&](const tbb::blocked_range<std::size_t>& r, std::size_t found) {
+        for (std::size_t i = r.begin(); i != r.end() && i < found; ++i)
+          if (!ok(v[i])) return i;
+        return found;
+      },
+      [](std::size_t a, std::size_t b) { return std::min(a, b); });
+  if (first_bad < vol.size()) {
+    const std::size_t i = first_bad;
+    const std::uint64_t nx = L.nx, ny = L.ny;
     const bool tsdf_ok = std::isfinite(v[i].tsdf);
-    const bool weight_ok = std::isfinite(v[i].weight) && v[i].weight >= 0.0f;
-    if (!tsdf_ok || !weight_ok) {
-      const std::size_t x = i % nx, y = (i / nx) % ny, z = i / (nx * ny);
-      bad(p, std::string(!tsdf_ok ? "tsdf is not finite" : "weight is negative or not finite") + " at voxel (x " +
-                 std::to_string(x) + ", y " + std::to_string(y) + ", z " + std::to_string(z) + ")");
-    }
+    const std::size_t x = i % nx, y = (i / nx) % ny, z = i / (nx * ny);
+    bad(p, std::string(!tsdf_ok ? "tsdf is not finite" : "weight is negative or not finite") + " at voxel (x " +
+               std::to_string(x) + ", y " + std::to_string(y) + ", z " + std::to_string(z) + ")");
   }
   vol.mark_all_touched();
 }

@@ -5,6 +5,7 @@
 #include <oneapi/tbb/global_control.h>
 
 #include <chrono>
+#include <cmath>
 #include <numbers>
 
 #include "mesh/mesh_fixtures.hpp"
@@ -284,6 +285,44 @@ TEST(CheckMesh, JsonHasEveryField) {
 }
 
 // Timing is printed, never asserted (the machines are shared; see BENCHMARKS.md).
+TEST(CheckMesh, HighDegreeVerticesAreJudgedLikeAnyOther) {
+  // A bipyramid over a 40-gon: both apexes have 40 edges, more than the checker's per-vertex
+  // insertion sort handles (it falls back to a full sort), the equator vertices 4 each. The
+  // apexes come first, so that their edges are filed under them (the smaller index).
+  const int n = 40;
+  Mesh m;
+  const std::uint32_t top = 0, bottom = 1;
+  m.positions.push_back({0, 0, 1});
+  m.positions.push_back({0, 0, -1});
+  for (int i = 0; i < n; ++i) {
+    const double a = 2 * std::numbers::pi * i / n;
+    m.positions.push_back({float(std::cos(a)), float(std::sin(a)), 0.0f});
+  }
+  for (std::uint32_t k = 0; k < std::uint32_t(n); ++k) {
+    const std::uint32_t i = 2 + k, j = 2 + (k + 1) % n;
+    m.triangles.push_back({i, j, top});
+    m.triangles.push_back({j, i, bottom});
+  }
+  const MeshCheckReport r = check_mesh(m);
+  expect_clean_topology(r);
+  EXPECT_TRUE(r.printable);
+  EXPECT_EQ(r.euler, 2);
+  ASSERT_EQ(r.component_reports.size(), 1u);
+  EXPECT_EQ(r.component_reports[0].genus, 0);
+  // One apex triangle flipped: its three edges are used twice in the same direction.
+  Mesh turned = m;
+  std::swap(turned.triangles[6][0], turned.triangles[6][1]);
+  EXPECT_EQ(check_mesh(turned).misoriented_edges, 3u);
+  // A second copy of an apex triangle: three edges shared by three triangles.
+  Mesh doubled = m;
+  doubled.triangles.push_back(m.triangles[10]);
+  EXPECT_EQ(check_mesh(doubled).nonmanifold_edges, 3u);
+  // One apex triangle removed: a hole with three boundary edges.
+  Mesh holed = m;
+  holed.triangles.erase(holed.triangles.begin() + 4);
+  EXPECT_EQ(check_mesh(holed).boundary_edges, 3u);
+}
+
 TEST(CheckMesh, LargeMeshIsThreadCountIndependent) {
   Mesh m = make_torus(1000, 500);  // 1 M triangles
   auto t0 = std::chrono::steady_clock::now();

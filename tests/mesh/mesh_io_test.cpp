@@ -516,6 +516,38 @@ TEST(MeshIo, FailedWriteLeavesExistingFileUntouched) {
   EXPECT_EQ(read_mesh(dir / "keep.stl").triangles.size(), 4u);
 }
 
+TEST(MeshIo, ThrowingBeforeCommitLeavesExistingFileUntouched) {
+  // The hook runs once every byte is in the temporary file (write_verified_mesh finishes its
+  // check there): throwing from it must leave the old file and no temporary behind.
+  TempDir dir("sf-mesh");
+  const fs::path p = dir / "keep.stl";
+  write_mesh(p, make_cube());
+  const std::string before = read_bytes(p);
+  bool called = false;
+  expect_error(
+      [&] {
+        write_mesh(p, make_tetrahedron(), MeshFormat::stl, [&] {
+          called = true;
+          std::size_t files = 0;
+          for (const auto& e : fs::directory_iterator(dir.path())) files += e.is_regular_file();
+          EXPECT_EQ(files, 2u) << "the temporary is written before the hook runs";
+          throw Error(ErrorKind::internal, "refused by the hook");
+        });
+      },
+      ErrorKind::internal, "refused by the hook");
+  EXPECT_TRUE(called);
+  EXPECT_EQ(read_bytes(p), before);
+  std::size_t n = 0;
+  for (const auto& e : fs::directory_iterator(dir.path())) {
+    (void)e;
+    ++n;
+  }
+  EXPECT_EQ(n, 1u);
+  // A hook that returns lets the write commit.
+  write_mesh(p, make_tetrahedron(), MeshFormat::stl, [] {});
+  EXPECT_EQ(read_mesh(p).triangles.size(), 4u);
+}
+
 TEST(MeshIo, EncodeRejectsBadMeshes) {
   Mesh bad = make_tetrahedron();
   bad.triangles.push_back({0, 1, 4});

@@ -2,6 +2,7 @@
 // header versions NumPy writes, and every malformed file or sidecar the loader must reject.
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
+#include <oneapi/tbb/global_control.h>
 
 #include <cmath>
 #include <cstring>
@@ -253,6 +254,42 @@ TEST(VolumeNpy, MalformedNpy) {
   expect_bad(dir, "negw", npy(kDict, payload(5) + payload(1, 0.0f, -1.0f) + payload(18)), sc, "(x 1, y 1, z 0)");
   expect_bad(dir, "nanw", npy(kDict, payload(5) + payload(1, 0.0f, std::nanf("")) + payload(18)), sc, "weight");
   expect_error([&] { load_volume(dir / "absent.npy"); }, ErrorKind::invalid_input, "absent.npy");
+}
+
+TEST(VolumeNpy, FirstBadVoxelIsNamedWhateverTheThreadCount) {
+  // The voxels are checked in parallel chunks; the message must name the first bad voxel in
+  // storage order, not whichever chunk finished first.
+  sftest::TempDir dir("sf-npy");
+  VolumeGeometry g;
+  g.nx = 64;
+  g.ny = 64;
+  g.nz = 40;
+  g.voxel_size_m = 0.002;
+  TsdfVolume vol(g);
+  const std::size_t first = 70001, later = 150000;  // in different chunks of 65,536 voxels
+  vol.data()[later].tsdf = std::nanf("");
+  vol.data()[first].weight = -1.0f;
+  save_volume(dir / "v.npy", vol);
+  const std::size_t x = first % 64, y = (first / 64) % 64, z = first / (64 * 64);
+  const std::string where = "(x " + std::to_string(x) + ", y " + std::to_string(y) + ", z " + std::to_string(z) + ")";
+  for (int threads : {1, 2, 8}) {
+    SCOPED_TRACE(threads);
+    tbb::global_control gc(tbb::global_control::max_allowed_parallelism, threads);
+    try {
+      load_volume(dir / "v.npy");
+      ADD_FAILURE() << "expected an error";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("weight is negative"), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find(where), std::string::npos) << e.what();
+    }
+  }
+  // Repaired, it loads with every voxel as saved (the loader reads into uninitialised memory).
+  vol.data()[later].tsdf = 0.25f;
+  vol.data()[first].weight = 3.0f;
+  save_volume(dir / "v.npy", vol);
+  const TsdfVolume back = load_volume(dir / "v.npy");
+  ASSERT_EQ(back.size(), vol.size());
+  EXPECT_EQ(std::memcmp(back.data(), vol.data(), vol.size() * sizeof(Voxel)), 0);
 }
 
 TEST(VolumeNpy, VolumeOverTheMemoryLimit) {

@@ -1,0 +1,16 @@
+#pragma once
+// The last step of every command that writes an extracted mesh (internal).
+#include <filesystem>
+
+#include "scanforge/mesh.hpp"
+
+namespace scanforge::pipeline_detail {
+
+/// Writes `mesh` to `path` (write_mesh: temporary file, fsync, rename) only if check_mesh
+/// finds it printable. The check runs on another thread while the bytes are encoded and
+/// written, and the file is committed only after it passed; a mesh that fails is not written
+/// (`path` untouched) and Error(internal) names the problems: the extraction guarantees a
+/// printable mesh, so a failure is a bug to report.
+void write_verified_mesh(const std::filesystem::path& path, const Mesh& mesh, MeshFormat format);
+
+}  // namespace scanforge::pipeline_detail
