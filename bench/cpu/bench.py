@@ -118,14 +118,21 @@ def cases(args, sim_dir):
     return c
 
 
-def sf_reconstruct(args, case, i, save_volume=None):
+# ScanForge with Open3D's algorithm: the truncation band only. Its defaults also update a
+# free-space band in front of each depth and an occupied band behind it (4 truncation distances
+# each: a ray segment of 10 mu instead of 2 mu), which Open3D does not do.
+SAME_AS_O3D = ["--front", "0", "--behind", "0"]
+
+
+def sf_reconstruct(args, case, i, save_volume=None, extra=()):
     out_dir = os.path.join(args.work, "out")
     os.makedirs(out_dir, exist_ok=True)
-    stl = os.path.join(out_dir, f"sf-{case['key']}.stl")
-    rep = os.path.join(out_dir, f"sf-{case['key']}-{i}.json")
+    tag = "-band" if extra else ""
+    stl = os.path.join(out_dir, f"sf-{case['key']}{tag}.stl")
+    rep = os.path.join(out_dir, f"sf-{case['key']}{tag}-{i}.json")
     cmd = [args.cli, "reconstruct", case["capture"], "-o", stl, "--voxel", f"{case['voxel']:g}",
            "--trunc", f"{4 * case['voxel']:g}", "--min-depth", "0.1", "--max-depth", "5.0",
-           "--report", rep, "--device", "cpu", "--threads", "0", "-q"] + args.sf_fusion_args
+           "--report", rep, "--device", "cpu", "--threads", "0", "-q"] + args.sf_fusion_args + list(extra)
     if case["box"]:
         cmd += ["--box", case["box"]]
     if save_volume:
@@ -146,6 +153,13 @@ def integration_case(args, case, results):
         log(f"   scanforge run {i + 1}: integrate_kernels {st['integrate_kernels']:.3f} s, "
             f"integrate loop {st['integrate']:.3f} s, peak {r['rss_mb']:.0f} MB")
         sf.append(r)
+    same = []
+    for i in range(case["sf_runs"]):
+        r = sf_reconstruct(args, case, i, extra=SAME_AS_O3D)
+        st = r["report"]["stage_seconds"]
+        log(f"   scanforge {' '.join(SAME_AS_O3D)} run {i + 1}: integrate_kernels {st['integrate_kernels']:.3f} s, "
+            f"peak {r['rss_mb']:.0f} MB")
+        same.append(r)
     rep0 = sf[0]["report"]
     sf_report_path = os.path.join(args.work, "out", f"sf-{key}-0.json")
     chk = run([args.cli, "check", sf[0]["stl"], "--json"], check=False)
@@ -155,6 +169,8 @@ def integration_case(args, case, results):
         check = {"raw": chk["out"][-400:]}
     res = {"case": case, "sf_runs": [{"stage_seconds": r["report"]["stage_seconds"], "rss_mb": r["rss_mb"],
                                       "wall_s": r["wall_s"]} for r in sf],
+           "sf_same_runs": [{"stage_seconds": r["report"]["stage_seconds"], "rss_mb": r["rss_mb"],
+                             "wall_s": r["wall_s"]} for r in same],
            "sf_report": rep0, "sf_check": check, "o3d": {}}
     if case.get("save_volume"):
         vol = os.path.join(args.work, "vol", f"{key}.npy")
@@ -334,7 +350,11 @@ def write_results(args, results, meta):
     L.append("")
     L.append("Timed: the integrate calls only, frames pre-decoded in memory. ScanForge's figure is the report's "
              "`stage_seconds.integrate_kernels` (median of the runs); its whole integrate loop (PNG decoding "
-             "included) is shown for context, not ranked. Open3D: median over in-process repeats of the whole "
+             "included) is shown for context, not ranked. ScanForge runs twice: with Open3D's algorithm "
+             "(`--front 0 --behind 0`: only the truncation band around each depth is updated, as Open3D does; "
+             "ranked against Open3D) and with its defaults, which also update a free-space band in front of "
+             "each depth and an occupied band behind it (4 truncation distances each, a ray segment of 10 mu "
+             "instead of 2 mu) so that solid objects come out solid. Open3D: median over in-process repeats of the whole "
              "sequence into a fresh volume; for VoxelBlockGrid the timed call is "
              "`compute_unique_block_coordinates` + `integrate`. `+mask`: Open3D given only the pixels whose "
              "measured point lies inside ScanForge's volume box (ScanForge discards the others itself), "
@@ -358,15 +378,22 @@ def write_results(args, results, meta):
         L.append("")
         rows = []
         names, times, fps, mems = [], [], [], []
-        sfk = [r["stage_seconds"]["integrate_kernels"] for r in res["sf_runs"]]
-        sfl = [r["stage_seconds"]["integrate"] for r in res["sf_runs"]]
-        names.append(f"ScanForge (median of {len(sfk)})")
-        times.append(med(sfk))
-        mems.append(med([r["rss_mb"] for r in res["sf_runs"]]))
-        extra = {names[-1]: f"loop incl. decoding {fmt_s(med(sfl))}; runs " +
-                 ", ".join(f"{x:.3f}" for x in sfk) + " s"}
+        extra = {}
+        own = {}
+        for key_runs, label in (("sf_same_runs", f"ScanForge, Open3D's band only (`{' '.join(SAME_AS_O3D)}`)"),
+                                ("sf_runs", "ScanForge defaults (+ free-space and occupied bands)")):
+            runs = res.get(key_runs, [])
+            if not runs:
+                continue
+            sfk = [r["stage_seconds"]["integrate_kernels"] for r in runs]
+            sfl = [r["stage_seconds"]["integrate"] for r in runs]
+            names.append(f"{label} (median of {len(sfk)})")
+            times.append(med(sfk))
+            mems.append(med([r["rss_mb"] for r in runs]))
+            extra[names[-1]] = f"loop incl. decoding {fmt_s(med(sfl))}; runs " + ", ".join(f"{x:.3f}" for x in sfk) + " s"
+            own[names[-1]] = None
+        n_sf = len(names)
         skipped = []
-        own = {names[0]: None}
         for name, o in res["o3d"].items():
             label = f"Open3D {'Scalable' if name.startswith('scalable') else 'Uniform' if name.startswith('uniform') else 'VoxelBlockGrid ' + name[3:5].rstrip('+') + '^3'}" + (" +mask" if "+mask" in name else "")
             if "skipped" in o:
@@ -401,12 +428,12 @@ def write_results(args, results, meta):
         L.append("")
         for s in skipped:
             L.append(f"- {s}")
-        o3d_times = [(n, t) for n, t in zip(names[1:], times[1:])]
+        o3d_times = [(n, t) for n, t in zip(names[n_sf:], times[n_sf:])]
         raw = [(n, t) for n, t in o3d_times if "+mask" not in n]
         if raw and times[0] > 0:
             bn, bt = min(raw, key=lambda x: x[1])
-            line = (f"- ScanForge throughput = **{bt / times[0]:.2f}x** the fastest Open3D integrator on the "
-                    f"same frames ({bn}, {fmt_s(bt)})")
+            line = (f"- Same algorithm and settings as Open3D (truncation band only): ScanForge throughput = "
+                    f"**{bt / times[0]:.2f}x** the fastest Open3D integrator on the same frames ({bn}, {fmt_s(bt)})")
             masked = [(n, t) for n, t in o3d_times if "+mask" in n]
             if masked:
                 mn, mt = min(masked, key=lambda x: x[1])
@@ -416,6 +443,10 @@ def write_results(args, results, meta):
             line += (f". Target (issue 6): {target:g}x -> "
                      f"{'met' if best_any / times[0] >= target else 'NOT met'}"
                      + (" (against the masked figure)" if masked else "") + ".")
+            if n_sf > 1 and times[1] > 0:
+                line += (f" With its default bands (a ray segment five times as long, for the watertight "
+                         f"interior: docs/ACCURACY.md) ScanForge does more work per frame and runs at "
+                         f"**{best_any / times[1]:.2f}x** the fastest Open3D figure.")
             L.append(line)
             summary.append((c["label"], bt / times[0], best_any / times[0], target))
         chk = res["sf_check"]

@@ -41,9 +41,13 @@ struct IntegrateParamsF {
 /// Voxels in front of the truncation band take +1 (seen empty) by the ordinary update.
 SF_HD float segment_near(const IntegrateParamsF& p, float d) { return d - p.trunc_m - p.front_m; }
 SF_HD float segment_length(const IntegrateParamsF& p) { return 2.0f * p.trunc_m + p.front_m + p.behind_m; }
-/// Depth of sample s of n along that segment (both backends use this exact expression).
+/// Depth of sample s of n along that segment: segment_near + segment_sample_offset (both
+/// backends use these exact expressions; the offsets are the same for every pixel).
+SF_HD float segment_sample_offset(const IntegrateParamsF& p, int s, int n) {
+  return segment_length(p) * float(s) / float(n - 1);
+}
 SF_HD float segment_sample_z(const IntegrateParamsF& p, float d, int s, int n) {
-  return segment_near(p, d) + segment_length(p) * float(s) / float(n - 1);
+  return segment_near(p, d) + segment_sample_offset(p, s, n);
 }
 
 SF_HD void transform_point(const float* T, float x, float y, float z, float& ox, float& oy,
@@ -53,19 +57,33 @@ SF_HD void transform_point(const float* T, float x, float y, float z, float& ox,
   oz = T[8] * x + T[9] * y + T[10] * z + T[11];
 }
 
+/// Nearest pixel of a camera-frame point, without branches (so that a loop over a row of
+/// voxels vectorises): (u, v) lies in [0, width) x [0, height) when the point is in front of
+/// the camera and projects into the image, and outside that range otherwise. Pixel u covers
+/// [u - 0.5, u + 0.5).
+SF_HD void project_pixel(const CameraF& cam, float xc, float yc, float zc, int& u, int& v) {
+  const float inv_z = 1.0f / zc;
+  const float ru = cam.fx * xc * inv_z + cam.cx + 0.5f;
+  const float rv = cam.fy * yc * inv_z + cam.cy + 0.5f;
+  const bool ok = (zc > 0.0f) & (ru >= 0.0f) & (rv >= 0.0f);  // false for NaN too
+  // Clamped before the conversion, which is undefined for floats beyond int's range.
+  float cu = ok ? ru : -1.0f, cv = ok ? rv : -1.0f;
+  const float W = float(cam.width), H = float(cam.height);
+  cu = cu < W ? cu : W;
+  cv = cv < H ? cv : H;
+  u = int(cu);
+  v = int(cv);
+}
+
+SF_HD bool in_image(const CameraF& cam, int u, int v) {
+  return u >= 0 && v >= 0 && u < cam.width && v < cam.height;
+}
+
 /// Projects a camera-frame point to the nearest pixel. Returns false outside the image or
 /// behind the camera.
 SF_HD bool project_nearest(const CameraF& cam, float xc, float yc, float zc, int& u, int& v) {
-  if (!(zc > 0.0f)) return false;
-  const float inv_z = 1.0f / zc;
-  const float fu = cam.fx * xc * inv_z + cam.cx;
-  const float fv = cam.fy * yc * inv_z + cam.cy;
-  // Nearest pixel centre; pixel u covers [u - 0.5, u + 0.5).
-  const float ru = fu + 0.5f, rv = fv + 0.5f;
-  if (!(ru >= 0.0f) || !(rv >= 0.0f)) return false;
-  u = int(ru);
-  v = int(rv);
-  return u < cam.width && v < cam.height;
+  project_pixel(cam, xc, yc, zc, u, v);
+  return in_image(cam, u, v);
 }
 
 /// The running-average update of one voxel with one observation (paper eq. in 2.1).
@@ -99,13 +117,10 @@ SF_HD void grid_voxel_in_camera(const GridInCameraF& g, const float r[3], int x,
   zc = r[2] + float(x) * g.a0[2];
 }
 
-/// Integrates one voxel at camera position (xc, yc, zc). Returns true when it was updated.
-SF_HD bool integrate_voxel_cam(float& tsdf, float& weight, float xc, float yc, float zc,
-                               const CameraF& cam, const float* depth_m, const std::uint8_t* conf,
-                               const IntegrateParamsF& p) {
-  int u, v;
-  if (!project_nearest(cam, xc, yc, zc, u, v)) return false;
-  const int pix = v * cam.width + u;
+/// Integrates one voxel at camera depth zc whose centre projects to pixel `pix` (the
+/// per-voxel update after the projection). Returns true when it was updated.
+SF_HD bool integrate_voxel_at(float& tsdf, float& weight, float zc, int pix, const float* depth_m,
+                              const std::uint8_t* conf, const IntegrateParamsF& p) {
   const float d = depth_m[pix];
   if (!(d >= p.min_depth_m) || !(d <= p.max_depth_m)) return false;  // also rejects 0 / NaN
   const float sdf = d - zc;
@@ -117,6 +132,15 @@ SF_HD bool integrate_voxel_cam(float& tsdf, float& weight, float xc, float yc, f
   if (!(w > 0.0f)) return false;
   tsdf_update(tsdf, weight, sdf, w, p);
   return true;
+}
+
+/// Integrates one voxel at camera position (xc, yc, zc). Returns true when it was updated.
+SF_HD bool integrate_voxel_cam(float& tsdf, float& weight, float xc, float yc, float zc,
+                               const CameraF& cam, const float* depth_m, const std::uint8_t* conf,
+                               const IntegrateParamsF& p) {
+  int u, v;
+  if (!project_nearest(cam, xc, yc, zc, u, v)) return false;
+  return integrate_voxel_at(tsdf, weight, zc, v * cam.width + u, depth_m, conf, p);
 }
 
 /// Integrates one voxel at world position (xw, yw, zw). Returns true when it was updated.

@@ -45,31 +45,42 @@ class CpuIntegrator final : public Integrator {
     // Pass 1: blocks near the measured surface.
     const float block_m = float(volume_.geometry().voxel_size_m) * kBlockSide;
     const int samples = core::segment_samples(core::segment_length(pf_), block_m);
-    const float T_wc[12] = {
-        float(frame.T_world_camera.R.m[0][0]), float(frame.T_world_camera.R.m[0][1]),
-        float(frame.T_world_camera.R.m[0][2]), float(frame.T_world_camera.t.x),
-        float(frame.T_world_camera.R.m[1][0]), float(frame.T_world_camera.R.m[1][1]),
-        float(frame.T_world_camera.R.m[1][2]), float(frame.T_world_camera.t.y),
-        float(frame.T_world_camera.R.m[2][0]), float(frame.T_world_camera.R.m[2][1]),
-        float(frame.T_world_camera.R.m[2][2]), float(frame.T_world_camera.t.z)};
+    const core::GridRaysF rays = grid_rays(volume_.geometry(), frame);
+    // The sample offsets along a pixel's segment, the same for every pixel.
+    float offset[64];
+    const int n_off = samples < 64 ? samples : 64;
+    for (int s = 0; s < n_off; ++s) offset[s] = core::segment_sample_offset(pf_, s, samples);
+    // Camera ray directions per column and row (the kernels' expressions, computed once).
+    rx_.resize(std::size_t(frame.width));
+    for (int u = 0; u < frame.width; ++u) rx_[std::size_t(u)] = (float(u) - cam.cx) / cam.fx;
+    const float* rx_of = rx_.data();
     tbb::enumerable_thread_specific<std::vector<std::uint32_t>> lists;
     tbb::parallel_for(tbb::blocked_range<int>(0, frame.height, 8), [&](const tbb::blocked_range<int>& r) {
       auto& local = lists.local();
+      // Neighbouring pixels' s-th samples mostly fall in the same block: remembering the block
+      // of each sample index skips the stamp check (a load from a random cache line) for them.
+      constexpr int kRemember = 32;
+      long long seen[kRemember];
+      for (long long& b : seen) b = -1;
       long long last = -1;
       for (int v = r.begin(); v < r.end(); ++v) {
+        const float ry = (float(v) - cam.cy) / cam.fy;
         for (int u = 0; u < frame.width; ++u) {
           const float d = depth[std::size_t(v) * frame.width + u];
           if (!(d >= pf_.min_depth_m) || !(d <= pf_.max_depth_m)) continue;
           if (conf && !(pf_.conf_weight[conf[std::size_t(v) * frame.width + u] > 2 ? 2 : conf[std::size_t(v) * frame.width + u]] > 0.0f)) continue;
-          const float rx = (float(u) - cam.cx) / cam.fx, ry = (float(v) - cam.cy) / cam.fy;
+          const core::PixelRayG ray = core::pixel_ray(rays, rx_of[u], ry);
+          const float near = core::segment_near(pf_, d);
           for (int s = 0; s < samples; ++s) {
-            const float z = core::segment_sample_z(pf_, d, s, samples);
+            const float z = near + (s < n_off ? offset[s] : core::segment_sample_offset(pf_, s, samples));
             if (z <= 0.0f) continue;
-            float xw, yw, zw;
-            core::transform_point(T_wc, rx * z, ry * z, z, xw, yw, zw);
-            const long long b = core::block_of_point(grid_, xw, yw, zw);
+            const long long b = core::block_on_ray(grid_, ray, z);
             if (b < 0 || b == last) continue;
             last = b;
+            if (s < kRemember) {
+              if (seen[s] == b) continue;
+              seen[s] = b;
+            }
             // A plain load first: most samples land in a block already claimed this frame, and
             // an atomic exchange on a shared cache line would make the cores fight over it.
             auto& st = stamps_[std::size_t(b)];
@@ -105,10 +116,23 @@ class CpuIntegrator final : public Integrator {
             Voxel* row = vox + volume_.index(0, y, z);
             float rc[3];
             core::grid_row_in_camera(gc, y, z, rc);
-            for (int x = x0; x < x1; ++x) {
+            // Each row in two steps: every voxel's pixel (branch-free, vectorised), then the
+            // updates of those that project into the image (integrate_voxel_cam, split).
+            int pu[kBlockSide], pv[kBlockSide];
+            float pz[kBlockSide];
+            for (int i = 0; i < kBlockSide; ++i) {
               float xc, yc, zc;
-              core::grid_voxel_in_camera(gc, rc, x, xc, yc, zc);
-              n_up += core::integrate_voxel_cam(row[x].tsdf, row[x].weight, xc, yc, zc, cam, depth, conf, pf_);
+              int u, v;
+              core::grid_voxel_in_camera(gc, rc, x0 + i, xc, yc, zc);
+              core::project_pixel(cam, xc, yc, zc, u, v);
+              pu[i] = u;
+              pv[i] = v;
+              pz[i] = zc;
+            }
+            for (int i = 0; i < x1 - x0; ++i) {
+              if (!core::in_image(cam, pu[i], pv[i])) continue;
+              Voxel& vx = row[x0 + i];
+              n_up += core::integrate_voxel_at(vx.tsdf, vx.weight, pz[i], pv[i] * cam.width + pu[i], depth, conf, pf_);
             }
           }
       }
@@ -145,6 +169,7 @@ class CpuIntegrator final : public Integrator {
   std::vector<std::uint8_t> empty_count_;  // frames that saw each block empty (saturating)
   std::vector<std::uint32_t> blocks_;
   std::vector<float> pyramid_;
+  std::vector<float> rx_;  // per image column
   std::uint32_t frame_counter_ = 0;
   std::size_t total_ = 0;
 };

@@ -23,12 +23,32 @@ SF_HD int segment_samples(float segment_m, float block_m) {
   return n < 2 ? 2 : n;
 }
 
-/// Block index of world point (x, y, z), or -1 outside the grid. Voxel centres sit at
-/// origin + i*voxel, so voxel i's cell spans [i - 0.5, i + 0.5) voxels.
-SF_HD long long block_of_point(const BlockGridF& g, float x, float y, float z) {
-  const float fx = (x - g.origin[0]) / g.voxel_size + 0.5f;
-  const float fy = (y - g.origin[1]) / g.voxel_size + 0.5f;
-  const float fz = (z - g.origin[2]) / g.voxel_size + 0.5f;
+/// The frame's viewing rays in grid units: the point of camera ray (rx, ry, 1) at depth z
+/// lies at o + z (rx ax + ry ay + az), in voxels from voxel (0,0,0)'s cell corner (so that its
+/// voxel index is the floor). Set up once per frame on the host (frame_params.hpp: grid_rays).
+struct GridRaysF {
+  float o[3], ax[3], ay[3], az[3];
+};
+
+/// One pixel's ray: the point at depth z lies at o + z d. Each sample along it then costs
+/// three multiply-adds and no division.
+struct PixelRayG {
+  float o[3];
+  float d[3];
+};
+
+SF_HD PixelRayG pixel_ray(const GridRaysF& G, float rx, float ry) {
+  PixelRayG r;
+  for (int k = 0; k < 3; ++k) {
+    r.o[k] = G.o[k];
+    r.d[k] = (rx * G.ax[k] + ry * G.ay[k]) + G.az[k];
+  }
+  return r;
+}
+
+/// Block index of the ray's point at depth z, or -1 outside the grid.
+SF_HD long long block_on_ray(const BlockGridF& g, const PixelRayG& r, float z) {
+  const float fx = r.o[0] + z * r.d[0], fy = r.o[1] + z * r.d[1], fz = r.o[2] + z * r.d[2];
   if (!(fx >= 0.0f) || !(fy >= 0.0f) || !(fz >= 0.0f)) return -1;
   const int bx = int(fx * (1.0f / 8.0f)), by = int(fy * (1.0f / 8.0f)), bz = int(fz * (1.0f / 8.0f));
   if (bx >= g.nbx || by >= g.nby || bz >= g.nbz) return -1;

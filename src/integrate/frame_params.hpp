@@ -79,6 +79,20 @@ inline core::GridInCameraF grid_in_camera(const VolumeGeometry& g, const Frame& 
   return out;
 }
 
+/// The frame's viewing rays in the grid's voxel units (frame_blocks.hpp), computed in double.
+inline core::GridRaysF grid_rays(const VolumeGeometry& g, const Frame& f) {
+  const Rigid3d& T = f.T_world_camera;
+  const double inv = 1.0 / g.voxel_size_m;
+  core::GridRaysF r{};
+  for (int k = 0; k < 3; ++k) {
+    r.o[k] = float((T.t[k] - g.origin_m[k]) * inv + 0.5);
+    r.ax[k] = float(T.R.m[k][0] * inv);
+    r.ay[k] = float(T.R.m[k][1] * inv);
+    r.az[k] = float(T.R.m[k][2] * inv);
+  }
+  return r;
+}
+
 /// World-to-camera float camera for the kernels.
 inline core::CameraF camera_of(const Frame& f) {
   const Rigid3d T_cw = f.T_world_camera.inverse();

@@ -39,12 +39,11 @@ __global__ void mark_blocks(const float* __restrict__ depth, const std::uint8_t*
   if (!(d >= p.min_depth_m) || !(d <= p.max_depth_m)) return;
   if (conf && !(p.conf_weight[conf[pix] > 2 ? 2 : conf[pix]] > 0.0f)) return;
   const float rx = (float(u) - fa.cam.cx) / fa.cam.fx, ry = (float(v) - fa.cam.cy) / fa.cam.fy;
+  const core::PixelRayG ray = core::pixel_ray(fa.rays, rx, ry);
   for (int s = 0; s < fa.samples; ++s) {
     const float z = core::segment_sample_z(p, d, s, fa.samples);
     if (z <= 0.0f) continue;
-    float xw, yw, zw;
-    core::transform_point(fa.T_wc, rx * z, ry * z, z, xw, yw, zw);
-    const long long b = core::block_of_point(g, xw, yw, zw);
+    const long long b = core::block_on_ray(g, ray, z);
     if (b < 0) continue;
     if (atomicExch(&stamps[b], fa.stamp) != fa.stamp) {
       const unsigned slot = atomicAdd(count, 1u);

@@ -16,7 +16,7 @@ namespace scanforge::cuda {
 
 struct FrameArgs {
   core::CameraF cam;     // world -> camera
-  float T_wc[12];        // camera -> world (for back-projection of pixels)
+  core::GridRaysF rays;  // the pixels' viewing rays in grid units (back-projection)
   int samples;
   unsigned stamp;
 };
@@ -130,11 +130,7 @@ class CudaIntegrator final : public Integrator {
   void integrate_device(const float* d_depth, const std::uint8_t* dconf, const Frame& f) {
     FrameArgs fa{};
     fa.cam = camera_of(f);
-    const Rigid3d& T = f.T_world_camera;
-    for (int r = 0; r < 3; ++r) {
-      for (int k = 0; k < 3; ++k) fa.T_wc[r * 4 + k] = float(T.R.m[r][k]);
-      fa.T_wc[r * 4 + 3] = float(T.t[r]);
-    }
+    fa.rays = grid_rays(host_.geometry(), f);
     const float block_m = float(host_.geometry().voxel_size_m) * kBlockSide;
     fa.samples = core::segment_samples(core::segment_length(pf_), block_m);
     fa.stamp = ++frame_counter_;
