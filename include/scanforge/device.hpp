@@ -19,6 +19,11 @@ Device resolve_device(Device requested);
 
 /// True when extraction can run on CUDA (a CUDA build with a usable GPU).
 bool cuda_extraction_available();
+/// The device an extraction runs on: cuda only when asked for by name (throws Error(device)
+/// when absent, as resolve_device does); auto_select extracts on the CPU, because the CUDA
+/// extraction, whose policy-filled field and sample gathering still run on the host, measured
+/// slower than the CPU path on the same machine (BENCHMARKS.md, GPU).
+Device extraction_device(Device requested);
 
 /// Number of CPU worker threads used by CPU kernels (0 = all hardware threads).
 void set_cpu_threads(int threads);

@@ -1,6 +1,7 @@
 // The one place that picks a compute backend. Algorithms never test for CUDA themselves:
 // they ask here for an Integrator or an extraction, and this file resolves Device::auto_select
-// to CUDA when this build has the CUDA backend and a GPU is present, else to the CPU.
+// to CUDA for integration when this build has the CUDA backend and a GPU is present, else to
+// the CPU; extraction runs on CUDA only when asked for by name (extraction_device).
 #include <tbb/global_control.h>
 #include <tbb/info.h>
 
@@ -91,8 +92,12 @@ std::unique_ptr<Integrator> make_integrator(const VolumeGeometry& geometry, cons
 
 bool cuda_extraction_available() { return cuda_available(); }
 
+Device extraction_device(Device requested) {
+  return requested == Device::cuda ? resolve_device(Device::cuda) : Device::cpu;
+}
+
 ExtractResult extract_surface(const TsdfVolume& volume, const ExtractParams& params, Device device) {
-  const Device d = resolve_device(device);
+  const Device d = extraction_device(device);
 #ifdef SCANFORGE_HAVE_CUDA
   if (d == Device::cuda) {
     // The same plan and finish as the CPU path (extract_plan.cpp); only the per-cell passes

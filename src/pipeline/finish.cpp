@@ -75,7 +75,7 @@ FinishReport finish_volume(const TsdfVolume& volume, const FinishOptions& opt) {
   ExtractResult ex = extract_surface(volume, xp, opt.device);
   rep.extract_s = seconds_since(t0);
   rep.extraction = ex.stats;
-  rep.device = cuda_extraction_available() ? to_string(resolve_device(opt.device)) : "cpu";
+  rep.device = to_string(extraction_device(opt.device));
 
   auto t1 = Clock::now();
   Mesh out;

@@ -454,7 +454,7 @@ std::filesystem::path ScanSession::finish(const std::filesystem::path& output, b
     ExtractResult ex = extract_surface(volume, s.opt.extraction, s.opt.device);
     fr.extract_s = std::chrono::duration<double>(Clock::now() - t0).count();
     fr.extraction = ex.stats;
-    fr.device = cuda_extraction_available() ? to_string(resolve_device(s.opt.device)) : "cpu";
+    fr.device = to_string(extraction_device(s.opt.device));
     progress(0.6);
     // The object as reconstructed, in the box frame (the volume's): what the orbit showed of
     // its extent, including the back the box fit could only bound.

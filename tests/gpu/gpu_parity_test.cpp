@@ -171,4 +171,12 @@ TEST(CudaParity, DeviceSelection) {
     EXPECT_THROW(resolve_device(Device::cuda), Error);
   }
   EXPECT_EQ(resolve_device(Device::cpu), Device::cpu);
+  // Extraction: on CUDA only when asked for by name.
+  EXPECT_EQ(extraction_device(Device::auto_select), Device::cpu);
+  EXPECT_EQ(extraction_device(Device::cpu), Device::cpu);
+  if (cuda_available()) {
+    EXPECT_EQ(extraction_device(Device::cuda), Device::cuda);
+  } else {
+    EXPECT_THROW(extraction_device(Device::cuda), Error);
+  }
 }

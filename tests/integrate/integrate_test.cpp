@@ -235,8 +235,12 @@ TEST(CpuIntegrator, CarvesBlocksSeenEntirelyEmpty) {
     for (int by = 0; by < g.by(); ++by)
       for (int bx = 0; bx < g.bx(); ++bx) {
         const bool is_free = v.free_blocks()[std::size_t(bx) + g.bx() * (by + std::size_t(g.by()) * bz)] != 0;
-        if (z1 > D - ip.truncation_m) EXPECT_FALSE(is_free) << "block reaching the surface band, bz=" << bz;
-        if (z1 < D - ip.truncation_m - 0.01) EXPECT_TRUE(is_free) << "block well in front of the plane, bz=" << bz;
+        if (z1 > D - ip.truncation_m) {
+          EXPECT_FALSE(is_free) << "block reaching the surface band, bz=" << bz;
+        }
+        if (z1 < D - ip.truncation_m - 0.01) {
+          EXPECT_TRUE(is_free) << "block well in front of the plane, bz=" << bz;
+        }
         n_free += is_free;
       }
   }

@@ -40,11 +40,16 @@ __global__ void mark_blocks(const float* __restrict__ depth, const std::uint8_t*
   if (conf && !(p.conf_weight[conf[pix] > 2 ? 2 : conf[pix]] > 0.0f)) return;
   const float rx = (float(u) - fa.cam.cx) / fa.cam.fx, ry = (float(v) - fa.cam.cy) / fa.cam.fy;
   const core::PixelRayG ray = core::pixel_ray(fa.rays, rx, ry);
+  long long last = -1;
   for (int s = 0; s < fa.samples; ++s) {
     const float z = core::segment_sample_z(p, d, s, fa.samples);
     if (z <= 0.0f) continue;
     const long long b = core::block_on_ray(g, ray, z);
-    if (b < 0) continue;
+    if (b < 0 || b == last) continue;
+    last = b;
+    // A plain load first, as on the CPU: nearly every sample lands in a block that some
+    // thread claimed this frame already. A stale value only costs the atomic below.
+    if (*static_cast<volatile unsigned*>(&stamps[b]) == fa.stamp) continue;
     if (atomicExch(&stamps[b], fa.stamp) != fa.stamp) {
       const unsigned slot = atomicAdd(count, 1u);
       if (slot < capacity) list[slot] = unsigned(b);
@@ -79,32 +84,36 @@ __global__ void __launch_bounds__(512) integrate_blocks(Voxel* __restrict__ vox,
       }
     }
   }
-  if (local) atomicAdd(updated, (unsigned long long)local);
+  // One atomic per warp: one per thread on this single counter serialised the kernel
+  // (measured with ncu: 180 us a frame at 2% of the SMs' throughput, 35x the voxel work).
+  const unsigned sum = __reduce_add_sync(0xffffffffu, local);
+  if ((threadIdx.x & 31) == 0 && sum) atomicAdd(updated, (unsigned long long)sum);
 }
 
-// One thread per texel of every level: texel (i, j) of level L is the minimum of level 0 over
-// its 2^L x 2^L footprint (a single launch; each level-0 pixel is read once per level).
-__global__ void build_pyramid(const float* __restrict__ depth, const std::uint8_t* __restrict__ conf,
-                              core::IntegrateParamsF p, core::DepthPyramidView pyr, float* __restrict__ out) {
+// The min-depth pyramid (frame_blocks.hpp), level by level: level 0 is the usable depth (0
+// elsewhere), each texel of level L the minimum of the (up to) four texels of level L - 1 that
+// cover its pixels, which is the minimum over those pixels, as the CPU computes it. One pass
+// per level: one thread per texel reading its whole footprint from level 0 left the top
+// level's single thread reading every pixel (a frame at 256x192 took 980 us, 206 us after).
+__global__ void pyramid_base(const float* __restrict__ depth, const std::uint8_t* __restrict__ conf,
+                             core::IntegrateParamsF p, int n, float* __restrict__ out) {
+  const int pix = blockIdx.x * blockDim.x + threadIdx.x;
+  if (pix >= n) return;
+  const float d = depth[pix];
+  const bool ok = d >= p.min_depth_m && d <= p.max_depth_m && (!conf || p.conf_weight[conf[pix] > 2 ? 2 : conf[pix]] > 0.0f);
+  out[pix] = ok ? d : 0.0f;
+}
+
+__global__ void pyramid_up(const float* __restrict__ in, int wi, int hi, float* __restrict__ out, int wo, int ho) {
   const int t = blockIdx.x * blockDim.x + threadIdx.x;
-  const int total = pyr.offset[pyr.levels - 1] + 1;
-  if (t >= total) return;
-  int L = 0;
-  while (L + 1 < pyr.levels && t >= pyr.offset[L + 1]) ++L;
-  const int local = t - pyr.offset[L];
-  const int i = local % pyr.w[L], j = local / pyr.w[L];
-  const int W = pyr.w[0], H = pyr.h[0];
-  const int u0 = i << L, v0 = j << L;
-  const int u1 = min(u0 + (1 << L), W), v1 = min(v0 + (1 << L), H);
-  float m = 3.4e38f;
-  for (int v = v0; v < v1; ++v)
-    for (int u = u0; u < u1; ++u) {
-      const int pix = v * W + u;
-      const float d = depth[pix];
-      const bool ok = d >= p.min_depth_m && d <= p.max_depth_m && (!conf || p.conf_weight[conf[pix] > 2 ? 2 : conf[pix]] > 0.0f);
-      const float x = ok ? d : 0.0f;
-      m = x < m ? x : m;
-    }
+  if (t >= wo * ho) return;
+  const int i = 2 * (t % wo), j = 2 * (t / wo);
+  float m = in[j * wi + i];
+  if (i + 1 < wi) m = fminf(m, in[j * wi + i + 1]);
+  if (j + 1 < hi) {
+    m = fminf(m, in[(j + 1) * wi + i]);
+    if (i + 1 < wi) m = fminf(m, in[(j + 1) * wi + i + 1]);
+  }
   out[t] = m;
 }
 

@@ -31,8 +31,9 @@ __global__ void __launch_bounds__(512) integrate_blocks(Voxel* __restrict__ vox,
                                  int nby, const unsigned* __restrict__ list,
                                  const unsigned* __restrict__ count, unsigned long long* __restrict__ updated);
 __global__ void init_volume(Voxel* vox, std::size_t n);
-__global__ void build_pyramid(const float* __restrict__ depth, const std::uint8_t* __restrict__ conf,
-                              core::IntegrateParamsF p, core::DepthPyramidView pyr, float* __restrict__ out);
+__global__ void pyramid_base(const float* __restrict__ depth, const std::uint8_t* __restrict__ conf,
+                             core::IntegrateParamsF p, int n, float* __restrict__ out);
+__global__ void pyramid_up(const float* __restrict__ in, int wi, int hi, float* __restrict__ out, int wo, int ho);
 __global__ void carve_blocks(core::BlockGridF g, core::CameraF cam, core::DepthPyramidView pyr,
                              core::IntegrateParamsF p, std::uint8_t* __restrict__ free_blocks,
                              std::uint8_t* __restrict__ empty_count);
@@ -147,9 +148,15 @@ class CudaIntegrator final : public Integrator {
     // Space carving at block resolution: the min-depth pyramid, then one thread per block.
     core::DepthPyramidView pyr = pyramid_layout(f.width, f.height);
     pyramid_.resize(std::size_t(pyr.offset[pyr.levels - 1]) + 1);
-    const int total = pyr.offset[pyr.levels - 1] + 1;
-    build_pyramid<<<(total + 255) / 256, 256, 0, stream_>>>(d_depth, dconf, pf_, pyr, pyramid_.get());
-    SF_CUDA_LAUNCH("build_pyramid");
+    const int n0 = pyr.w[0] * pyr.h[0];
+    pyramid_base<<<(n0 + 255) / 256, 256, 0, stream_>>>(d_depth, dconf, pf_, n0, pyramid_.get());
+    SF_CUDA_LAUNCH("pyramid_base");
+    for (int L = 1; L < pyr.levels; ++L) {
+      const int n = pyr.w[L] * pyr.h[L];
+      pyramid_up<<<(n + 255) / 256, 256, 0, stream_>>>(pyramid_.get() + pyr.offset[L - 1], pyr.w[L - 1], pyr.h[L - 1],
+                                                      pyramid_.get() + pyr.offset[L], pyr.w[L], pyr.h[L]);
+      SF_CUDA_LAUNCH("pyramid_up");
+    }
     pyr.data = pyramid_.get();
     const unsigned nb = unsigned(g.block_count());
     carve_blocks<<<(nb + 127) / 128, 128, 0, stream_>>>(grid_, fa.cam, pyr, pf_, free_.get(), empty_count_.get());
