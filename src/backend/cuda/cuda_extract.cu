@@ -23,6 +23,7 @@
 
 #include <algorithm>
 #include <limits>
+#include <mutex>
 #include <vector>
 
 #include "backend/cuda/cuda_check.hpp"
@@ -133,8 +134,22 @@ __global__ void __launch_bounds__(kCells) emit_cells(EmitArgs a) {
     atomicOr(a.error, 1u);
 }
 
-/// Blocks gathered and uploaded per chunk (about 6.5 KiB of samples each).
-constexpr std::size_t kChunkBlocks = 4096;
+/// Blocks gathered and uploaded per chunk (about 8.6 KiB of samples each, with the gradient
+/// layer): small enough that the host's gather of one chunk overlaps the upload and count of
+/// the previous one.
+constexpr std::size_t kChunkBlocks = 256;
+
+/// The pinned staging slots, allocated once per process: pinning tens of megabytes for every
+/// extraction (the whole surface in one chunk) cost more than the extraction itself.
+struct Staging {
+  std::mutex busy;
+  PinnedBuffer<float> val[2];
+  PinnedBuffer<std::uint8_t> unobs[2];
+};
+Staging& staging() {
+  static Staging s;
+  return s;
+}
 
 class Stream {
  public:
@@ -192,12 +207,14 @@ extract_detail::RawSurface extract_cells(const extract_detail::ExtractPlan& plan
 
   // Gather (host) overlapped with upload + count (GPU), two staging slots.
   const std::size_t chunk = std::min(nact, kChunkBlocks);
-  PinnedBuffer<float> hval[2];
-  PinnedBuffer<std::uint8_t> hunobs[2];
+  Staging& st = staging();
+  std::lock_guard<std::mutex> staging_lock(st.busy);  // held until the uploads are done
+  PinnedBuffer<float>* hval = st.val;
+  PinnedBuffer<std::uint8_t>* hunobs = st.unobs;
   Event slot_free[2];
   for (int s = 0; s < 2; ++s) {
-    hval[s].resize(chunk * kGS);
-    hunobs[s].resize(chunk * kGS);
+    hval[s].resize(kChunkBlocks * kGS);
+    hunobs[s].resize(kChunkBlocks * kGS);
     SF_CUDA(cudaEventRecord(slot_free[s], stream));
   }
   int slot = 0;
