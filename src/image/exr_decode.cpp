@@ -102,7 +102,6 @@ bool attribute_value_ok(const std::string& type, std::span<const std::uint8_t> v
     return true;
   }
   if (type == "floatvector") return v.size() % 4 == 0;
-  if (type == "idmanifest") return v.size() >= 4;
   return true;  // "string" and unknown (opaque) types are read as exactly `size` bytes
 }
 
@@ -147,6 +146,11 @@ void check_header_sizes(std::span<const std::uint8_t> bytes, const std::string& 
     if (size < 0 || std::size_t(size) > bytes.size() - pos)
       fail("attribute \"" + io::printable(attr, 40) + "\" claims " + std::to_string(size) + " bytes, the file has " +
            std::to_string(bytes.size() - pos) + " left");
+    // OpenEXR 3.1 turns an ID manifest (object-ID names, never part of a depth map) into
+    // hundreds of megabytes whatever its declared sizes: a fuzzed 176-byte file took 4 s and
+    // 275 MB under ASan with a 4-byte manifest. Refused before OpenEXR sees it.
+    if (type == "idmanifest")
+      fail("attribute \"" + io::printable(attr, 40) + "\" is an ID manifest, which a depth map does not carry");
     if (!attribute_value_ok(type, bytes.subspan(pos, std::size_t(size))))
       fail("attribute \"" + io::printable(attr, 40) + "\" of type " + io::printable(type, 40) + " has a malformed " +
            std::to_string(size) + "-byte value");

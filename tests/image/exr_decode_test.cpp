@@ -197,4 +197,14 @@ TEST(ExrDecode, HugeAttributeSizeIsRefusedBeforeAllocating) {
                {"attr.exr", "channels"});
 }
 
+TEST(ExrDecode, IdManifestIsRefusedBeforeOpenExrUnpacksIt) {
+  // The fuzzed 176-byte file (fuzz/regressions/exr_depth) that took 4 s and 275 MB under ASan:
+  // a 4-byte ID manifest. Refused with its name, quickly.
+  const std::string bytes =
+      sftest::read_bytes(sftest::source_dir() / "fuzz/regressions/exr_depth/idmanifest-4s-275MB.exr");
+  ASSERT_EQ(bytes.size(), 176u);
+  expect_error([&] { image::decode_exr_depth(span_of(bytes), "manifest.exr", default_limits()); },
+               ErrorKind::invalid_input, {"manifest.exr", "ID manifest"});
+}
+
 }  // namespace
