@@ -166,14 +166,15 @@ MeshCheckReport check_mesh(const Mesh& mesh) {
       }
     }
     auto less = [](const HalfEdge& x, const HalfEdge& y) { return x.key != y.key ? x.key < y.key : x.he < y.he; };
+    HalfEdge* he = edges.data();  // null when no triangle has three distinct corners
     for (std::size_t v = 0; v < V; ++v) {
-      HalfEdge* b = edges.data() + start[v];
-      HalfEdge* e = edges.data() + start[v + 1];
+      const std::size_t b = start[v], e = start[v + 1];
+      if (e - b < 2) continue;
       if (e - b <= 16) {  // insertion sort; half-edges arrive in he order, so ties stay ordered
-        for (HalfEdge* i = b + 1; i < e; ++i)
-          for (HalfEdge* j = i; j > b && less(*j, *(j - 1)); --j) std::swap(*j, *(j - 1));
+        for (std::size_t i = b + 1; i < e; ++i)
+          for (std::size_t j = i; j > b && less(he[j], he[j - 1]); --j) std::swap(he[j], he[j - 1]);
       } else {
-        std::sort(b, e, less);
+        std::sort(he + b, he + e, less);
       }
     }
   }

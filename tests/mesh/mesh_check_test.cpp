@@ -323,6 +323,18 @@ TEST(CheckMesh, HighDegreeVerticesAreJudgedLikeAnyOther) {
   EXPECT_EQ(check_mesh(holed).boundary_edges, 3u);
 }
 
+TEST(CheckMesh, OnlyRepeatedIndexTrianglesLeaveNoTopology) {
+  // No triangle with three distinct corners: no half-edges at all (the fuzzers' meshes that
+  // made the per-vertex sort offset a null pointer, under UBSan).
+  Mesh m = make_tetrahedron();
+  for (auto& t : m.triangles) t[2] = t[1];
+  const MeshCheckReport r = check_mesh(m);
+  EXPECT_EQ(r.degenerate_triangles, m.triangles.size());
+  EXPECT_EQ(r.boundary_edges, 0u);
+  EXPECT_EQ(r.components, 0u);
+  EXPECT_FALSE(r.printable);
+}
+
 TEST(CheckMesh, LargeMeshIsThreadCountIndependent) {
   Mesh m = make_torus(1000, 500);  // 1 M triangles
   auto t0 = std::chrono::steady_clock::now();
