@@ -33,6 +33,12 @@ TempDir::TempDir(const std::string& tag) {
   }
   throw std::runtime_error("cannot create temp dir");
 }
+std::size_t entry_count(const std::filesystem::path& dir) {
+  std::size_t n = 0;
+  for (auto it = std::filesystem::directory_iterator(dir); it != std::filesystem::directory_iterator(); ++it) ++n;
+  return n;
+}
+
 TempDir::~TempDir() {
   std::error_code ec;
   if (!path_.empty()) fs::remove_all(path_, ec);

@@ -2,6 +2,7 @@
 // Helpers shared by every test executable.
 #include <gtest/gtest.h>
 
+#include <cstddef>
 #include <filesystem>
 #include <string>
 
@@ -27,6 +28,10 @@ class TempDir {
  private:
   std::filesystem::path path_;
 };
+
+/// Number of entries (files, folders, anything) directly in `dir`: a failed write must leave
+/// no temporary beside its target.
+std::size_t entry_count(const std::filesystem::path& dir);
 
 /// The project's source folder and the built CLI.
 std::filesystem::path source_dir();

@@ -505,12 +505,7 @@ TEST(MeshIo, FailedWriteLeavesExistingFileUntouched) {
     EXPECT_EQ(read_bytes(p), before);
   }
   // Nothing but the four files: no temporaries left behind.
-  std::size_t n = 0;
-  for (const auto& e : fs::directory_iterator(dir.path())) {
-    (void)e;
-    ++n;
-  }
-  EXPECT_EQ(n, 4u);
+  EXPECT_EQ(sftest::entry_count(dir.path()), 4u);
   // And a successful write replaces the file.
   write_mesh(dir / "keep.stl", make_tetrahedron());
   EXPECT_EQ(read_mesh(dir / "keep.stl").triangles.size(), 4u);
@@ -537,12 +532,7 @@ TEST(MeshIo, ThrowingBeforeCommitLeavesExistingFileUntouched) {
       ErrorKind::internal, "refused by the hook");
   EXPECT_TRUE(called);
   EXPECT_EQ(read_bytes(p), before);
-  std::size_t n = 0;
-  for (const auto& e : fs::directory_iterator(dir.path())) {
-    (void)e;
-    ++n;
-  }
-  EXPECT_EQ(n, 1u);
+  EXPECT_EQ(sftest::entry_count(dir.path()), 1u);
   // A hook that returns lets the write commit.
   write_mesh(p, make_tetrahedron(), MeshFormat::stl, [] {});
   EXPECT_EQ(read_mesh(p).triangles.size(), 4u);

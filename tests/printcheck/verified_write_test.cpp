@@ -21,14 +21,6 @@ std::string bytes_of(const fs::path& p) {
   ss << in.rdbuf();
   return ss.str();
 }
-std::size_t entries(const fs::path& dir) {
-  std::size_t n = 0;
-  for (const auto& e : fs::directory_iterator(dir)) {
-    (void)e;
-    ++n;
-  }
-  return n;
-}
 }  // namespace
 
 TEST(VerifiedWrite, PrintableMeshIsWritten) {
@@ -40,7 +32,7 @@ TEST(VerifiedWrite, PrintableMeshIsWritten) {
     EXPECT_EQ(back.triangles.size(), 12u);
     EXPECT_TRUE(check_mesh(back).printable);
   }
-  EXPECT_EQ(entries(dir.path()), 3u);
+  EXPECT_EQ(sftest::entry_count(dir.path()), 3u);
 }
 
 TEST(VerifiedWrite, UnprintableMeshIsNotWrittenAndTheOldFileStays) {
@@ -62,7 +54,7 @@ TEST(VerifiedWrite, UnprintableMeshIsNotWrittenAndTheOldFileStays) {
       EXPECT_NE(what.find(m == &open ? "boundary edge" : "non-positive volume"), std::string::npos) << what;
     }
     EXPECT_EQ(bytes_of(p), before);
-    EXPECT_EQ(entries(dir.path()), 1u);  // no temporary left behind
+    EXPECT_EQ(sftest::entry_count(dir.path()), 1u);  // no temporary left behind
   }
 }
 
@@ -76,5 +68,5 @@ TEST(VerifiedWrite, WriteErrorsStillSurfaceWhileTheCheckRuns) {
     EXPECT_EQ(e.kind(), ErrorKind::io) << e.what();
     EXPECT_NE(std::string(e.what()).find("out.stl"), std::string::npos) << e.what();
   }
-  EXPECT_EQ(entries(dir.path()), 0u);
+  EXPECT_EQ(sftest::entry_count(dir.path()), 0u);
 }
