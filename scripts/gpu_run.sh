@@ -14,7 +14,8 @@ mkdir -p "$OUT"
 SF=.device/bin/scanforge
 left() { echo $((BUDGET - SECONDS)); }
 nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.sm,clocks.max.sm --format=csv | tee "$OUT/gpu.txt"
-if ldd .device/bin/* | grep -q "not found"; then echo "missing shared libraries:"; ldd .device/bin/* | grep "not found"; fi
+LDD_OUT=$(ldd .device/bin/* 2>&1 || true)
+if grep -q "not found" <<<"$LDD_OUT"; then echo "missing shared libraries:"; grep "not found" <<<"$LDD_OUT"; fi
 for step in $STEPS; do
   case $step in
   tests)

@@ -64,7 +64,7 @@ build_tsan_tbb() {
       "(scripts/setup.sh tbb-source adds it) or Debian's archive cannot be reached" >&2
     exit 1
   }
-  src=$(find "$TSAN_TBB/src" -mindepth 1 -maxdepth 1 -type d -name 'onetbb-*' | head -n 1)
+  src=$(find "$TSAN_TBB/src" -mindepth 1 -maxdepth 1 -type d -name 'onetbb-*' -print -quit)
   # Debian's patches are applied by dpkg-source; the flags are upstream's own TSan support
   # (TBB_SANITIZE, cmake/sanitize.cmake). IPO is off: GCC does not instrument LTO objects then.
   cmake -S "$src" -B "$TSAN_TBB/build" -G Ninja -DCMAKE_BUILD_TYPE=Release \
@@ -126,7 +126,7 @@ if [[ $MODE == all || $MODE == tsan ]]; then
   if [[ $(cat /proc/sys/vm/mmap_rnd_bits 2>/dev/null || echo 28) -gt 28 ]]; then RUN=(setarch "$(uname -m)" -R); fi
   build_tsan_tbb
   tsan_tbb_control
-  TBB_CMAKE_DIR=$(dirname "$(find "$TSAN_TBB/install" -name TBBConfig.cmake | head -n 1)")
+  TBB_CMAKE_DIR=$(dirname "$(find "$TSAN_TBB/install" -name TBBConfig.cmake -print -quit)")
   # A build-tsan/ configured against another oneTBB (Debian's, or an older cache) starts afresh.
   if [[ -f build-tsan/CMakeCache.txt && $(sed -n 's/^TBB_DIR:[A-Z]*=//p' build-tsan/CMakeCache.txt) != "$TBB_CMAKE_DIR" ]]; then
     rm -rf build-tsan
@@ -137,11 +137,14 @@ if [[ $MODE == all || $MODE == tsan ]]; then
   CMAKE_EXTRA="-DCMAKE_PREFIX_PATH=$TSAN_TBB/install -DTBB_DIR=$TBB_CMAKE_DIR"
   "${RUN[@]}" bash -c "$(declare -f configure); JOBS=$JOBS; CMAKE_EXTRA='$CMAKE_EXTRA'; configure build-tsan thread scanforge ${TSAN_TESTS//|/ }"
   "${RUN[@]}" build-tsan/scanforge --version >/dev/null || { echo "TSan binaries cannot run here" >&2; exit 1; }
-  TBB_LIB=$(dirname "$(find "$TSAN_TBB/install" -name 'libtbb.so.*' | head -n 1)")
+  TBB_LIB=$(dirname "$(find "$TSAN_TBB/install" -name 'libtbb.so.*' -print -quit)")
   export LD_LIBRARY_PATH="$TBB_LIB${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
   # Refuse to run against an uninstrumented libtbb: its reports would be noise, not findings.
-  ldd build-tsan/scanforge | grep -q "libtbb.so.* => $TBB_LIB/" ||
-    { echo "sanitize.sh: build-tsan/scanforge does not load the TSan libtbb of $TBB_LIB:" >&2; ldd build-tsan/scanforge >&2; exit 1; }
+  # ldd's output is captured first: under pipefail, `ldd | grep -q` fails at random when grep
+  # exits at the first match and ldd dies of SIGPIPE (a CI run failed so, on a correct binary).
+  LDD_OUT=$(ldd build-tsan/scanforge)
+  grep -q "libtbb.so.* => $TBB_LIB/" <<<"$LDD_OUT" ||
+    { echo "sanitize.sh: build-tsan/scanforge does not load the TSan libtbb of $TBB_LIB:" >&2; echo "$LDD_OUT" >&2; exit 1; }
   # Real thread counts: TBB's default arena (one thread per core) plus the explicit 1, 2 and 16
   # threads of the determinism tests and the scan session's worker threads.
   # Nothing is left out (TSAN_SKIP, a ctest -E regex, can leave tests out by hand).

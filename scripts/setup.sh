@@ -22,10 +22,18 @@ TBB_SOURCE_PKGS=(dpkg-dev xz-utils)
 SUDO=""
 if [ "$(id -u)" != 0 ]; then SUDO="sudo"; fi
 
+# Whether Debian's onetbb source package is listed. apt-cache's output is captured before it is
+# searched: under pipefail, `apt-cache | grep -q` fails at random (SIGPIPE when grep exits early).
+onetbb_source_listed() {
+  local listing
+  listing=$(apt-cache showsrc onetbb 2>/dev/null || true)
+  grep -q '^Package: onetbb' <<<"$listing"
+}
+
 install_missing() {
   local missing=()
   for p in "$@"; do
-    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+    [[ "$(dpkg-query -W -f='${Status}' "$p" 2>/dev/null || true)" == *"install ok installed"* ]] || missing+=("$p")
   done
   if [ ${#missing[@]} -gt 0 ]; then
     echo "setup: installing ${missing[*]}"
@@ -36,7 +44,7 @@ install_missing() {
 
 tbb_source() {
   install_missing "${TBB_SOURCE_PKGS[@]}"
-  if apt-cache showsrc onetbb 2>/dev/null | grep -q '^Package: onetbb'; then return; fi
+  if onetbb_source_listed; then return; fi
   local codename
   codename=$(. /etc/os-release && echo "${VERSION_CODENAME:-bookworm}")
   echo "setup: adding a deb-src entry for Debian $codename (oneTBB's source package, for the TSan stage)"
@@ -48,7 +56,7 @@ Components: main
 Signed-By: /usr/share/keyrings/debian-archive-keyring.gpg
 EOF_SRC
   $SUDO apt-get update -qq
-  apt-cache showsrc onetbb 2>/dev/null | grep -q '^Package: onetbb' ||
+  onetbb_source_listed ||
     { echo "setup: Debian's onetbb source package is still not listed after apt-get update" >&2; exit 1; }
 }
 

@@ -36,7 +36,7 @@ WORK="${WORK:-$BUILD/cpubench-work}"
 # 1. Packages (Debian only).
 need=()
 for p in python3-open3d python3-vtk9 python3-skimage python3-numpy time; do
-  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || need+=("$p")
+  [[ "$(dpkg-query -W -f='${Status}' "$p" 2>/dev/null || true)" == *"install ok installed"* ]] || need+=("$p")
 done
 if [[ ${#need[@]} -gt 0 ]]; then
   echo "run.sh: installing ${need[*]}"
