@@ -12,6 +12,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <string>
 #include <vector>
 
@@ -139,43 +140,50 @@ void bench_case(int side, const Cam& cam, const char* cam_name, double bw_gbs) {
     SF_CUDA(cudaMemcpy(ddepth.get() + i * npix, frames[i].depth_m.data(), npix * 4, cudaMemcpyHostToDevice));
 
   char label[128];
-  // Sparse (block) integrator, frames resident, captured as a CUDA graph of all frames.
+  // Sparse (block) integrator, frames resident, captured as a CUDA graph of all frames; in
+  // batches of 1 (every frame launched on its own) and of kMaxBatch frames.
+  std::vector<DeviceFrame> dframes(nframes);
+  for (int i = 0; i < nframes; ++i) dframes[i] = {ddepth.get() + i * npix, nullptr, &frames[i]};
   {
     CudaIntegrator integ(g, ip);
     cudaStream_t st = integ.stream();
-    for (int i = 0; i < nframes; ++i) integ.integrate_device(ddepth.get() + i * npix, nullptr, frames[i]);  // warm-up
-    SF_CUDA(cudaStreamSynchronize(st));
-    cudaGraph_t graph;
-    cudaGraphExec_t exec;
-    SF_CUDA(cudaStreamBeginCapture(st, cudaStreamCaptureModeThreadLocal));
-    for (int i = 0; i < nframes; ++i) integ.integrate_device(ddepth.get() + i * npix, nullptr, frames[i]);
-    SF_CUDA(cudaStreamEndCapture(st, &graph));
-    SF_CUDA(cudaGraphInstantiate(&exec, graph, 0));
-    Events e;
-    std::vector<float> t, t_plain;
-    for (int rep = 0; rep < 7; ++rep) {
-      SF_CUDA(cudaEventRecord(e.a, st));
-      SF_CUDA(cudaGraphLaunch(exec, st));
-      SF_CUDA(cudaEventRecord(e.b, st));
-      SF_CUDA(cudaEventSynchronize(e.b));
-      t.push_back(e.ms() * 1000.0f / nframes);
-      SF_CUDA(cudaEventRecord(e.a, st));
-      for (int i = 0; i < nframes; ++i) integ.integrate_device(ddepth.get() + i * npix, nullptr, frames[i]);
-      SF_CUDA(cudaEventRecord(e.b, st));
-      SF_CUDA(cudaEventSynchronize(e.b));
-      t_plain.push_back(e.ms() * 1000.0f / nframes);
+    for (int batch : {1, kMaxBatch}) {
+      auto all_frames = [&] {
+        for (int i = 0; i < nframes; i += batch) integ.integrate_device(&dframes[i], std::min(batch, nframes - i));
+      };
+      all_frames();  // warm-up
+      SF_CUDA(cudaStreamSynchronize(st));
+      cudaGraph_t graph;
+      cudaGraphExec_t exec;
+      SF_CUDA(cudaStreamBeginCapture(st, cudaStreamCaptureModeThreadLocal));
+      all_frames();
+      SF_CUDA(cudaStreamEndCapture(st, &graph));
+      SF_CUDA(cudaGraphInstantiate(&exec, graph, 0));
+      Events e;
+      std::vector<float> t, t_plain;
+      for (int rep = 0; rep < 7; ++rep) {
+        SF_CUDA(cudaEventRecord(e.a, st));
+        SF_CUDA(cudaGraphLaunch(exec, st));
+        SF_CUDA(cudaEventRecord(e.b, st));
+        SF_CUDA(cudaEventSynchronize(e.b));
+        t.push_back(e.ms() * 1000.0f / nframes);
+        SF_CUDA(cudaEventRecord(e.a, st));
+        all_frames();
+        SF_CUDA(cudaEventRecord(e.b, st));
+        SF_CUDA(cudaEventSynchronize(e.b));
+        t_plain.push_back(e.ms() * 1000.0f / nframes);
+      }
+      SF_CUDA(cudaGraphExecDestroy(exec));
+      SF_CUDA(cudaGraphDestroy(graph));
+      std::snprintf(label, sizeof label, "integrate %d^3 %s sparse, batch %d, graph", side, cam_name, batch);
+      rows.push_back({label, median(t), npix * 4.0, "per frame"});
+      std::snprintf(label, sizeof label, "integrate %d^3 %s sparse, batch %d, launches", side, cam_name, batch);
+      rows.push_back({label, median(t_plain), npix * 4.0, "per frame"});
     }
     std::size_t blocks = 0;
     const TsdfVolume& hv = integ.volume();
     for (auto b : hv.touched_blocks()) blocks += b != 0;
-    // Bytes: voxels of the touched blocks read+written once per frame (upper bound of what a
-    // frame touches) plus the depth image.
-    double per_frame_blocks = double(blocks) / 1.0;  // total distinct; per frame is less
-    std::snprintf(label, sizeof label, "integrate %d^3 %s sparse, graph", side, cam_name);
-    rows.push_back({label, median(t), npix * 4.0, std::to_string(blocks) + " blocks touched in total"});
-    std::snprintf(label, sizeof label, "integrate %d^3 %s sparse, launches", side, cam_name);
-    rows.push_back({label, median(t_plain), npix * 4.0, ""});
-    (void)per_frame_blocks;
+    rows.back().note += ", " + std::to_string(blocks) + " blocks touched in total";
     // With uploads from host memory (integrate_async: pinned staging, async copy).
     std::vector<float> t_up;
     for (int rep = 0; rep < 3; ++rep) {
@@ -185,9 +193,8 @@ void bench_case(int side, const Cam& cam, const char* cam_name, double bw_gbs) {
       t_up.push_back(float(std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - h0).count() / nframes));
     }
     std::snprintf(label, sizeof label, "integrate %d^3 %s sparse, with upload", side, cam_name);
-    rows.push_back({label, median(t_up), npix * 4.0, "host wall clock, H2D included"});
-    SF_CUDA(cudaGraphExecDestroy(exec));
-    SF_CUDA(cudaGraphDestroy(graph));
+    rows.push_back({label, median(t_up), npix * 4.0, "host wall clock, H2D included, batches of " +
+                                                          std::to_string(integ.batch_size())});
 
     // Extraction and finish on this volume.
     ExtractParams ep;
@@ -269,8 +276,13 @@ void bench_case(int side, const Cam& cam, const char* cam_name, double bw_gbs) {
 
 }  // namespace
 
-int main() {
+// gpu_bench                 every case
+// gpu_bench SIDE [CAMERA]   one volume side (156, 512), one camera (256x192, 640x480): for ncu
+int main(int argc, char** argv) {
   try {
+    std::vector<int> sides{156, 512};
+    if (argc > 1) sides = {std::atoi(argv[1])};
+    const std::string only_cam = argc > 2 ? argv[2] : "";
     cudaDeviceProp prop{};
     SF_CUDA(cudaGetDeviceProperties(&prop, 0));
     const double bw = copy_bandwidth_gbs();
@@ -278,9 +290,9 @@ int main() {
                 prop.multiProcessorCount, prop.l2CacheSize >> 20, bw);
     Cam iphone{256, 192, 211.0, 211.0, 127.5, 95.5};   // ~iPhone LiDAR depth intrinsics
     Cam kinect{640, 480, 585.0, 585.0, 319.5, 239.5};  // 7-Scenes Kinect
-    for (int side : {156, 512}) {
-      bench_case(side, iphone, "256x192", bw);
-      bench_case(side, kinect, "640x480", bw);
+    for (int side : sides) {
+      if (only_cam.empty() || only_cam == "256x192") bench_case(side, iphone, "256x192", bw);
+      if (only_cam.empty() || only_cam == "640x480") bench_case(side, kinect, "640x480", bw);
     }
     std::printf("\n%-52s %12s %14s  %s\n", "figure", "us", "min bytes/bw", "note");
     for (const Row& r : rows) {

@@ -46,6 +46,14 @@ for step in $STEPS; do
     timeout $(( $(left) < 240 ? $(left) : 240 )) .device/bin/gpu_bench > "$OUT/gpu_bench.txt" 2>&1
     echo "gpu_bench rc=$?"; tail -45 "$OUT/gpu_bench.txt"
     ;;
+  ncu)
+    # gpu_bench 156 256x192 launches 12 integration kernels per batch: the 720 + 7 x 1440 of
+    # batches of one come first, so 10800 skips to the first batches of 16.
+    echo "== ncu: integration kernels, 156^3 at 256x192, from launch ${NCU_SKIP:=10800} ($(left) s left)"
+    timeout $(( $(left) < 150 ? $(left) : 150 )) ncu --clock-control none -k 'regex:mark_blocks|integrate_blocks|carve_blocks|pyramid' \
+      --launch-skip "$NCU_SKIP" --launch-count 24 --section SpeedOfLight .device/bin/gpu_bench 156 256x192 > "$OUT/ncu.txt" 2>&1
+    echo "ncu rc=$?"; grep -E "^  [a-z_]+.*\(|Duration|Memory Throughput|Compute \(SM\)" "$OUT/ncu.txt" | head -60
+    ;;
   sanitizer)
     t=$(( $(left) - 10 ))
     echo "== compute-sanitizer (memcheck) on the parity tests (${t} s allowed)"

@@ -2,6 +2,7 @@
 // Which 8^3 blocks a frame can change: every block that the +-mu segment around a measured
 // depth passes through. Shared by the CPU and CUDA backends so both visit the same voxels.
 #include <cmath>
+#include <cstddef>
 #include <cstdint>
 
 #include "core/hd.hpp"
@@ -70,11 +71,12 @@ struct DepthPyramidView {
 };
 
 /// Minimum depth over the pixel rectangle [u0, u1] x [v0, v1] or a superset of it (so the
-/// answer is never larger than the true minimum).
-SF_HD float pyramid_min(const DepthPyramidView& p, int u0, int v0, int u1, int v1) {
+/// answer is never larger than the true minimum). `data_offset` (floats) selects one of
+/// several pyramids of one layout stored one after the other (the CUDA batches).
+SF_HD float pyramid_min(const DepthPyramidView& p, int u0, int v0, int u1, int v1, std::size_t data_offset = 0) {
   int L = 0;
   while (L + 1 < p.levels && (((u1 >> L) - (u0 >> L)) > 1 || ((v1 >> L) - (v0 >> L)) > 1)) ++L;
-  const float* lv = p.data + p.offset[L];
+  const float* lv = p.data + data_offset + p.offset[L];
   const int a0 = u0 >> L, a1 = u1 >> L, b0 = v0 >> L, b1 = v1 >> L, W = p.w[L];
   float m = lv[b0 * W + a0];
   const float m1 = lv[b0 * W + a1], m2 = lv[b1 * W + a0], m3 = lv[b1 * W + a1];
@@ -87,7 +89,7 @@ SF_HD float pyramid_min(const DepthPyramidView& p, int u0, int v0, int u1, int v
 /// True when every voxel centre of block (bx, by, bz) projects into the image and lies more
 /// than mu in front of the surface measured at its pixel: the frame saw the whole block empty.
 SF_HD bool block_seen_empty(const BlockGridF& g, const CameraF& cam, const DepthPyramidView& pyr,
-                            const IntegrateParamsF& p, int bx, int by, int bz) {
+                            const IntegrateParamsF& p, int bx, int by, int bz, std::size_t data_offset = 0) {
   float umin = 1e30f, umax = -1e30f, vmin = 1e30f, vmax = -1e30f, zmax = 0.0f;
   for (int c = 0; c < 8; ++c) {
     // Corners of the box spanned by the block's voxel centres.
@@ -108,7 +110,7 @@ SF_HD bool block_seen_empty(const BlockGridF& g, const CameraF& cam, const Depth
   // Voxels sample the nearest pixel: the pixels their centres can reach.
   const float fu0 = umin + 0.5f, fu1 = umax + 0.5f, fv0 = vmin + 0.5f, fv1 = vmax + 0.5f;
   if (!(fu0 >= 0.0f) || !(fv0 >= 0.0f) || !(fu1 < float(cam.width)) || !(fv1 < float(cam.height))) return false;
-  const float dmin = pyramid_min(pyr, int(fu0), int(fv0), int(fu1), int(fv1));
+  const float dmin = pyramid_min(pyr, int(fu0), int(fv0), int(fu1), int(fv1), data_offset);
   return dmin > 0.0f && dmin - zmax > p.trunc_m;
 }
 

@@ -6,6 +6,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <vector>
 
 #include "common/test_util.hpp"
 #include "scanforge/capture.hpp"
@@ -49,7 +50,10 @@ Scene& scene() {
   return s;
 }
 
-TsdfVolume integrate_all(Device d) {
+/// The 100 frames through integrate_async (the CUDA backend sends them in batches of 16, the
+/// last one partial) or, with `per_frame`, through integrate() one frame at a time (batches of
+/// one), whose update count per frame goes to `updates`.
+TsdfVolume integrate_all(Device d, bool per_frame = false, std::vector<std::size_t>* updates = nullptr) {
   Scene& s = scene();
   IntegrationParams ip;
   ip.truncation_m = 0.008;
@@ -57,11 +61,19 @@ TsdfVolume integrate_all(Device d) {
   auto src = open_capture(s.capture);
   Frame f;
   int n = 0;
+  std::size_t sum = 0;
   while (src->next(f) && n < 100) {
-    integ->integrate_async(f);
+    if (per_frame) {
+      const std::size_t u = integ->integrate(f);
+      sum += u;
+      if (updates) updates->push_back(u);
+    } else {
+      integ->integrate_async(f);
+    }
     ++n;
   }
   EXPECT_EQ(n, 100);
+  if (per_frame) EXPECT_EQ(integ->total_updates(), sum);
   return integ->volume();
 }
 }  // namespace
@@ -86,6 +98,25 @@ TEST(CudaParity, VolumesAgreeAfterTheSame100Frames) {
   EXPECT_EQ(tsdf_mismatch, 0u) << "max |dtsdf| = " << max_dt;
   EXPECT_EQ(cpu.touched_blocks(), gpu.touched_blocks());
   EXPECT_EQ(cpu.free_blocks(), gpu.free_blocks());
+}
+
+TEST(CudaParity, FrameByFrameGivesTheBatchedVolumeAndTheCpuUpdateCounts) {
+  SF_REQUIRE_GPU();
+  std::vector<std::size_t> cpu_updates, gpu_updates;
+  TsdfVolume cpu = integrate_all(Device::cpu, true, &cpu_updates);
+  TsdfVolume one = integrate_all(Device::cuda, true, &gpu_updates);
+  TsdfVolume batched = integrate_all(Device::cuda);
+  EXPECT_EQ(cpu_updates, gpu_updates);
+  ASSERT_EQ(one.size(), batched.size());
+  std::size_t differ = 0;
+  for (std::size_t i = 0; i < one.size(); ++i)
+    differ += one.data()[i].tsdf != batched.data()[i].tsdf || one.data()[i].weight != batched.data()[i].weight;
+  EXPECT_EQ(differ, 0u) << "batches of 16 and of 1 must give bitwise the same volume";
+  EXPECT_EQ(one.touched_blocks(), batched.touched_blocks());
+  EXPECT_EQ(one.free_blocks(), batched.free_blocks());
+  std::size_t cpu_differ = 0;
+  for (std::size_t i = 0; i < one.size(); ++i) cpu_differ += one.data()[i].weight != cpu.data()[i].weight;
+  EXPECT_EQ(cpu_differ, 0u);
 }
 
 /// Same counts, the same triangles, positions and normals equal (the kernels run the CPU's
