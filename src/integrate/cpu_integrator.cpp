@@ -14,7 +14,13 @@
 #include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
 
+#if defined(__x86_64__)
+#include <immintrin.h>
+#endif
+
 #include <algorithm>
+#include <cstdlib>
+#include <string_view>
 #include <atomic>
 #include <vector>
 
@@ -25,6 +31,124 @@
 
 namespace scanforge {
 namespace {
+
+/// What pass 2 needs to update the voxels of one block for one frame.
+struct BlockJob {
+  const core::CameraF* cam;
+  const core::GridInCameraF* gc;
+  const float* depth;
+  const std::uint8_t* conf;   // or nullptr
+  const float* pixel_weight;  // conf as each pixel's confidence weight (nullptr without conf)
+  const core::IntegrateParamsF* p;
+  Voxel* vox;
+  int nx, ny, nz;
+};
+
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#define SF_HAVE_AVX2_PATH 1
+/// integrate_voxel_at for a full row of 8 voxels in AVX2 lanes: the same float operations
+/// in the same order (no FMA), so every voxel gets bitwise the value of the per-voxel
+/// function (a test checks the block loop against it voxel for voxel). The row's voxels
+/// (tsdf, weight pairs) are de-interleaved into the lane order 0 1 4 5 2 3 6 7, which is
+/// what one shuffle gives and one unpack undoes; the pixels are permuted to match.
+__attribute__((target("avx2"))) std::size_t update_row_avx2(Voxel* row, const int* pu, const int* pv,
+                                                            const float* pz, const BlockJob& j) {
+  const core::CameraF& cam = *j.cam;
+  const core::IntegrateParamsF& p = *j.p;
+  const __m256i order = _mm256_setr_epi32(0, 1, 4, 5, 2, 3, 6, 7);
+  const __m256i u = _mm256_permutevar8x32_epi32(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(pu)), order);
+  const __m256i v = _mm256_permutevar8x32_epi32(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(pv)), order);
+  const __m256 zc = _mm256_permutevar8x32_ps(_mm256_loadu_ps(pz), order);
+  // in_image: 0 <= u < width and 0 <= v < height.
+  const __m256i in = _mm256_and_si256(
+      _mm256_and_si256(_mm256_cmpgt_epi32(u, _mm256_set1_epi32(-1)), _mm256_cmpgt_epi32(v, _mm256_set1_epi32(-1))),
+      _mm256_and_si256(_mm256_cmpgt_epi32(_mm256_set1_epi32(cam.width), u),
+                       _mm256_cmpgt_epi32(_mm256_set1_epi32(cam.height), v)));
+  if (_mm256_testz_si256(in, in)) return 0;
+  // Pixel index, 0 (a valid pixel, its value unused) where the voxel is outside the image.
+  const __m256i q = _mm256_and_si256(_mm256_add_epi32(_mm256_mullo_epi32(v, _mm256_set1_epi32(cam.width)), u), in);
+  const __m256 d = _mm256_i32gather_ps(j.depth, q, 4);
+  const __m256 w_pix = j.pixel_weight ? _mm256_i32gather_ps(j.pixel_weight, q, 4) : _mm256_set1_ps(p.conf_weight[2]);
+  const __m256 sdf = _mm256_sub_ps(d, zc);
+  const __m256 behind = _mm256_cmp_ps(sdf, _mm256_set1_ps(-p.trunc_m), _CMP_LT_OQ);
+  const __m256 w = _mm256_blendv_ps(w_pix, _mm256_mul_ps(w_pix, _mm256_set1_ps(p.behind_weight)), behind);
+  __m256 ok = _mm256_and_ps(_mm256_castsi256_ps(in),
+                            _mm256_and_ps(_mm256_cmp_ps(d, _mm256_set1_ps(p.min_depth_m), _CMP_GE_OQ),
+                                          _mm256_cmp_ps(d, _mm256_set1_ps(p.max_depth_m), _CMP_LE_OQ)));
+  ok = _mm256_andnot_ps(_mm256_andnot_ps(_mm256_cmp_ps(sdf, _mm256_set1_ps(-p.trunc_m - p.behind_m), _CMP_GE_OQ),
+                                         behind),
+                        ok);  // behind the band and beyond the occupied band: skipped
+  ok = _mm256_and_ps(ok, _mm256_cmp_ps(w, _mm256_setzero_ps(), _CMP_GT_OQ));
+  const int mask = _mm256_movemask_ps(ok);
+  if (mask == 0) return 0;
+  // tsdf_update: clamp(sdf / mu, -1, 1) (min/max give the ternaries' values for every
+  // number; NaN lanes are never kept), the weighted average, the capped weight.
+  const __m256 a = _mm256_loadu_ps(&row[0].tsdf), b = _mm256_loadu_ps(&row[4].tsdf);
+  const __m256 t = _mm256_shuffle_ps(a, b, _MM_SHUFFLE(2, 0, 2, 0));
+  const __m256 W = _mm256_shuffle_ps(a, b, _MM_SHUFFLE(3, 1, 3, 1));
+  const __m256 dn = _mm256_min_ps(_mm256_max_ps(_mm256_mul_ps(sdf, _mm256_set1_ps(p.inv_trunc)), _mm256_set1_ps(-1.0f)),
+                                  _mm256_set1_ps(1.0f));
+  const __m256 Wn = _mm256_add_ps(W, w);
+  const __m256 tn = _mm256_div_ps(_mm256_add_ps(_mm256_mul_ps(W, t), _mm256_mul_ps(w, dn)), Wn);
+  const __m256 wn = _mm256_min_ps(Wn, _mm256_set1_ps(p.max_weight));
+  const __m256 t2 = _mm256_blendv_ps(t, tn, ok), W2 = _mm256_blendv_ps(W, wn, ok);
+  _mm256_storeu_ps(&row[0].tsdf, _mm256_unpacklo_ps(t2, W2));
+  _mm256_storeu_ps(&row[4].tsdf, _mm256_unpackhi_ps(t2, W2));
+  return std::size_t(__builtin_popcount(unsigned(mask)));
+}
+#endif
+
+/// Pass 2 for one block (corner voxel x0, y0, z0): each row of voxels in two steps, every
+/// voxel's pixel (project_pixel, branch-free and vectorised), then the update of those that
+/// project into the image (integrate_voxel_at; full rows in AVX2 lanes where the CPU has
+/// them). Returns the number of voxels updated.
+std::size_t update_block(const BlockJob& j, int x0, int y0, int z0, bool avx2) {
+  const core::CameraF& cam = *j.cam;
+  const core::GridInCameraF& gc = *j.gc;
+  const int n = std::min(x0 + kBlockSide, j.nx) - x0, y1 = std::min(y0 + kBlockSide, j.ny),
+            z1 = std::min(z0 + kBlockSide, j.nz);
+  std::size_t n_up = 0;
+  for (int z = z0; z < z1; ++z)
+    for (int y = y0; y < y1; ++y) {
+      Voxel* row = j.vox + (std::size_t(x0) + std::size_t(j.nx) * (std::size_t(y) + std::size_t(j.ny) * z));
+      float rc[3];
+      core::grid_row_in_camera(gc, y, z, rc);
+      int pu[kBlockSide], pv[kBlockSide];
+      float pz[kBlockSide];
+      for (int i = 0; i < kBlockSide; ++i) {
+        float xc, yc, zc;
+        core::grid_voxel_in_camera(gc, rc, x0 + i, xc, yc, zc);
+        core::project_pixel(cam, xc, yc, zc, pu[i], pv[i]);
+        pz[i] = zc;
+      }
+#ifdef SF_HAVE_AVX2_PATH
+      if (avx2 && n == kBlockSide) {
+        n_up += update_row_avx2(row, pu, pv, pz, j);
+        continue;
+      }
+#endif
+      for (int i = 0; i < n; ++i) {
+        if (!core::in_image(cam, pu[i], pv[i])) continue;
+        n_up += core::integrate_voxel_at(row[i].tsdf, row[i].weight, pz[i], pv[i] * cam.width + pu[i], j.depth,
+                                         j.conf, *j.p);
+      }
+    }
+  return n_up;
+}
+
+/// Whether this CPU runs update_row_avx2 (checked once). SCANFORGE_NO_AVX2=1 turns it off,
+/// for the tests that compare both paths.
+bool use_avx2() {
+#ifdef SF_HAVE_AVX2_PATH
+  static const bool yes = [] {
+    const char* off = std::getenv("SCANFORGE_NO_AVX2");
+    return __builtin_cpu_supports("avx2") && !(off && *off && std::string_view(off) != "0");
+  }();
+  return yes;
+#else
+  return false;
+#endif
+}
 
 class CpuIntegrator final : public Integrator {
  public:
@@ -98,7 +222,18 @@ class CpuIntegrator final : public Integrator {
     const VolumeGeometry& g = volume_.geometry();
     const int nbx = g.bx(), nby = g.by();
     const core::GridInCameraF gc = grid_in_camera(g, frame);
-    Voxel* vox = volume_.data();
+    // Each pixel's confidence weight as a float, so that pass 2 gathers it like the depth.
+    const float* pixel_weight = nullptr;
+    if (conf && use_avx2()) {
+      weights_.resize(frame.depth_m.size());
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, weights_.size(), 16384),
+                        [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t q = r.begin(); q < r.end(); ++q) weights_[q] = pf_.conf_weight[conf[q] > 2 ? 2 : conf[q]];
+      });
+      pixel_weight = weights_.data();
+    }
+    const BlockJob job{&cam, &gc, depth, conf, pixel_weight, &pf_, volume_.data(), g.nx, g.ny, g.nz};
+    const bool avx2 = use_avx2();
     auto& touched = volume_.touched_blocks();
     std::atomic<std::size_t> updated{0};
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, blocks_.size(), 4),
@@ -109,32 +244,7 @@ class CpuIntegrator final : public Integrator {
         touched[b] = 1;
         const int bx = int(b % nbx), by = int((b / nbx) % nby), bz = int(b / (std::size_t(nbx) * nby));
         const int x0 = bx * kBlockSide, y0 = by * kBlockSide, z0 = bz * kBlockSide;
-        const int x1 = std::min(x0 + kBlockSide, g.nx), y1 = std::min(y0 + kBlockSide, g.ny),
-                  z1 = std::min(z0 + kBlockSide, g.nz);
-        for (int z = z0; z < z1; ++z)
-          for (int y = y0; y < y1; ++y) {
-            Voxel* row = vox + volume_.index(0, y, z);
-            float rc[3];
-            core::grid_row_in_camera(gc, y, z, rc);
-            // Each row in two steps: every voxel's pixel (branch-free, vectorised), then the
-            // updates of those that project into the image (integrate_voxel_cam, split).
-            int pu[kBlockSide], pv[kBlockSide];
-            float pz[kBlockSide];
-            for (int i = 0; i < kBlockSide; ++i) {
-              float xc, yc, zc;
-              int u, v;
-              core::grid_voxel_in_camera(gc, rc, x0 + i, xc, yc, zc);
-              core::project_pixel(cam, xc, yc, zc, u, v);
-              pu[i] = u;
-              pv[i] = v;
-              pz[i] = zc;
-            }
-            for (int i = 0; i < x1 - x0; ++i) {
-              if (!core::in_image(cam, pu[i], pv[i])) continue;
-              Voxel& vx = row[x0 + i];
-              n_up += core::integrate_voxel_at(vx.tsdf, vx.weight, pz[i], pv[i] * cam.width + pu[i], depth, conf, pf_);
-            }
-          }
+        n_up += update_block(job, x0, y0, z0, avx2);
       }
       updated.fetch_add(n_up, std::memory_order_relaxed);
     });
@@ -170,6 +280,7 @@ class CpuIntegrator final : public Integrator {
   std::vector<std::uint32_t> blocks_;
   std::vector<float> pyramid_;
   std::vector<float> rx_;  // per image column
+  std::vector<float> weights_;  // per pixel: its confidence weight (frames with confidence)
   std::uint32_t frame_counter_ = 0;
   std::size_t total_ = 0;
 };

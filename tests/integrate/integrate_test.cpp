@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <cstring>
+#include <vector>
 
 #include "core/tsdf_math.hpp"
 #include "scanforge/error.hpp"
@@ -313,36 +314,44 @@ TEST(CpuIntegrator, OccupiedBandBehindTheSurface) {
 
 TEST(CpuIntegrator, BlockLoopGivesThePerVoxelFunctionsResult) {
   // The CPU loop splits the shared per-voxel update (projection for a row of voxels at once,
-  // then the updates); the CUDA kernel calls core::integrate_voxel_cam per voxel. Both must
-  // give the same bits: the integrator's first frame against that function applied to every
-  // voxel of the blocks it touched, on a tilted, noisy depth map with holes and NaNs, seen
-  // from a rotated camera, whose view leaves part of the grid (and of some blocks) outside
-  // the image and behind the camera.
+  // then the updates, full rows in AVX2 lanes where the CPU has them; ctest runs this test
+  // a second time with SCANFORGE_NO_AVX2=1 for the scalar path); the CUDA kernel calls
+  // core::integrate_voxel_cam per voxel. Both must give the same bits: three frames against
+  // that function applied, frame after frame, to every voxel of the blocks each frame
+  // touches, on tilted, noisy depth maps with holes and NaNs and mixed confidence, seen from
+  // rotated cameras, whose views leave part of the grid (and of some blocks) outside the
+  // image and behind the camera. The grid's x size is not a multiple of 8 (partial rows).
   VolumeGeometry g = small_grid();
+  g.nx = 29;
   g.nz = 60;
   g.origin_m = {-0.06, -0.06, -0.05};
-  Frame f = plane_frame(0.6f, 24, 18);  // a narrow view: touched blocks straddle its edges
-  f.K.fx = f.K.fy = 120.0;
   std::uint32_t rng = 12345;
   auto next = [&] {
     rng = rng * 1664525u + 1013904223u;
     return float(rng >> 8) / float(1u << 24);
   };
-  for (int v = 0; v < f.height; ++v)
-    for (int u = 0; u < f.width; ++u) {
-      float& d = f.depth_m[std::size_t(v) * f.width + u];
-      d = 0.2f + 0.004f * float(u) + 0.003f * float(v) + 0.01f * (next() - 0.5f);
-      const float r = next();
-      if (r < 0.03f) d = 0.0f;
-      else if (r < 0.05f) d = std::nanf("");
-      f.confidence[std::size_t(v) * f.width + u] = std::uint8_t(next() * 3.0f);
-    }
-  const double a = 0.3;  // a turn about y, and the camera moved off the axis
-  f.T_world_camera.R.m[0][0] = std::cos(a);
-  f.T_world_camera.R.m[0][2] = std::sin(a);
-  f.T_world_camera.R.m[2][0] = -std::sin(a);
-  f.T_world_camera.R.m[2][2] = std::cos(a);
-  f.T_world_camera.t = {-0.05, 0.01, -0.1};
+  std::vector<Frame> frames;
+  for (int k = 0; k < 3; ++k) {
+    Frame f = plane_frame(0.6f, 24, 18);  // a narrow view: touched blocks straddle its edges
+    f.K.fx = f.K.fy = 120.0;
+    for (int v = 0; v < f.height; ++v)
+      for (int u = 0; u < f.width; ++u) {
+        float& d = f.depth_m[std::size_t(v) * f.width + u];
+        d = 0.2f + 0.004f * float(u) + 0.003f * float(v) + 0.01f * (next() - 0.5f);
+        const float r = next();
+        if (r < 0.03f) d = 0.0f;
+        else if (r < 0.05f) d = std::nanf("");
+        f.confidence[std::size_t(v) * f.width + u] = std::uint8_t(next() * 3.0f);
+      }
+    const double a = 0.3 + 0.05 * k;  // a turn about y, and the camera moved off the axis
+    f.T_world_camera.R.m[0][0] = std::cos(a);
+    f.T_world_camera.R.m[0][2] = std::sin(a);
+    f.T_world_camera.R.m[2][0] = -std::sin(a);
+    f.T_world_camera.R.m[2][2] = std::cos(a);
+    f.T_world_camera.t = {-0.05 + 0.004 * k, 0.01, -0.1};
+    if (k == 2) f.confidence.clear();  // a frame without confidence
+    frames.push_back(f);
+  }
   for (const IntegrationParams& ip : {IntegrationParams{}, [] {
                                         IntegrationParams p;
                                         p.front_trunc = 0;
@@ -350,29 +359,45 @@ TEST(CpuIntegrator, BlockLoopGivesThePerVoxelFunctionsResult) {
                                         return p;
                                       }()}) {
     auto integ = make_cpu_integrator(g, ip);
-    ASSERT_GT(integ->integrate(f), 0u);
+    for (const Frame& f : frames) ASSERT_GT(integ->integrate(f), 0u);
     const TsdfVolume& got = integ->volume();
     TsdfVolume want(g);
-    const core::CameraF cam = camera_of(f);
     const core::IntegrateParamsF pf = core_params(ip);
-    const core::GridInCameraF gc = grid_in_camera(g, f);
-    std::size_t blocks = 0;
-    for (int z = 0; z < g.nz; ++z)
-      for (int y = 0; y < g.ny; ++y) {
-        float rc[3];
-        core::grid_row_in_camera(gc, y, z, rc);
-        for (int x = 0; x < g.nx; ++x) {
-          const std::size_t b = std::size_t(x / 8) + std::size_t(g.bx()) * (y / 8 + std::size_t(g.by()) * (z / 8));
-          if (!got.touched_blocks()[b]) continue;
-          blocks += (x % 8 == 0 && y % 8 == 0 && z % 8 == 0);
-          float xc, yc, zc;
-          core::grid_voxel_in_camera(gc, rc, x, xc, yc, zc);
-          Voxel& w = want.at(x, y, z);
-          core::integrate_voxel_cam(w.tsdf, w.weight, xc, yc, zc, cam, f.depth_m.data(), f.confidence.data(), pf);
+    std::size_t blocks = 0, partial_rows = 0;
+    for (const Frame& f : frames) {
+      // The blocks this frame touches depend on its depth alone: a fresh integrator's.
+      auto alone = make_cpu_integrator(g, ip);
+      alone->integrate(f);
+      const auto& touched = alone->volume().touched_blocks();
+      const core::CameraF cam = camera_of(f);
+      const core::GridInCameraF gc = grid_in_camera(g, f);
+      const std::uint8_t* conf = f.confidence.empty() ? nullptr : f.confidence.data();
+      for (int z = 0; z < g.nz; ++z)
+        for (int y = 0; y < g.ny; ++y) {
+          float rc[3];
+          core::grid_row_in_camera(gc, y, z, rc);
+          for (int x = 0; x < g.nx; ++x) {
+            const std::size_t b = std::size_t(x / 8) + std::size_t(g.bx()) * (y / 8 + std::size_t(g.by()) * (z / 8));
+            if (!touched[b]) continue;
+            blocks += (x % 8 == 0 && y % 8 == 0 && z % 8 == 0);
+            partial_rows += x == g.nx - 1;
+            float xc, yc, zc;
+            core::grid_voxel_in_camera(gc, rc, x, xc, yc, zc);
+            Voxel& w = want.at(x, y, z);
+            core::integrate_voxel_cam(w.tsdf, w.weight, xc, yc, zc, cam, f.depth_m.data(), conf, pf);
+          }
         }
-      }
+    }
     EXPECT_GT(blocks, 0u);
-    EXPECT_LT(blocks, g.block_count());
+    EXPECT_GT(partial_rows, 0u);
+    EXPECT_LT(blocks, 3 * g.block_count());
+    std::size_t observed = 0, averaged = 0;
+    for (std::size_t i = 0; i < want.size(); ++i) {
+      observed += want.data()[i].weight > 0;
+      averaged += want.data()[i].weight > 1.0f;  // more than one frame's weight (1 at most)
+    }
+    EXPECT_GT(observed, 1000u);
+    EXPECT_GT(averaged, 100u);
     EXPECT_EQ(std::memcmp(got.data(), want.data(), got.size() * sizeof(Voxel)), 0);
   }
 }
