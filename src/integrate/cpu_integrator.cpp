@@ -96,6 +96,52 @@ __attribute__((target("avx2"))) std::size_t update_row_avx2(Voxel* row, const in
   _mm256_storeu_ps(&row[4].tsdf, _mm256_unpackhi_ps(t2, W2));
   return std::size_t(__builtin_popcount(unsigned(mask)));
 }
+
+/// Pass 1 for 8 pixels of a row (u0 .. u0 + 7) in AVX2 lanes: the block of every sample of
+/// each pixel's segment, as core::block_on_ray computes it (the same float operations, no
+/// FMA), into blocks[s][lane] (-1: no block), for `samples` <= kMaxLaneSamples. Returns the
+/// lanes whose pixel is usable (depth in range, non-zero confidence weight).
+constexpr int kMaxLaneSamples = 64;
+__attribute__((target("avx2"))) int pixel_blocks_avx2(const float* depth_row, const float* weight_row,
+                                                      const float* rx, float ry, const core::GridRaysF& G,
+                                                      const core::BlockGridF& g, const core::IntegrateParamsF& p,
+                                                      const float* offset, int samples,
+                                                      std::int32_t (*blocks)[8]) {
+  const __m256 d = _mm256_loadu_ps(depth_row);
+  __m256 ok = _mm256_and_ps(_mm256_cmp_ps(d, _mm256_set1_ps(p.min_depth_m), _CMP_GE_OQ),
+                            _mm256_cmp_ps(d, _mm256_set1_ps(p.max_depth_m), _CMP_LE_OQ));
+  if (weight_row) ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_loadu_ps(weight_row), _mm256_setzero_ps(), _CMP_GT_OQ));
+  const int lanes = _mm256_movemask_ps(ok);
+  if (lanes == 0) return 0;
+  // core::pixel_ray: d_k = (rx ax_k + ry ay_k) + az_k.
+  const __m256 vrx = _mm256_loadu_ps(rx), vry = _mm256_set1_ps(ry);
+  __m256 o[3], dir[3];
+  for (int k = 0; k < 3; ++k) {
+    o[k] = _mm256_set1_ps(G.o[k]);
+    dir[k] = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(vrx, _mm256_set1_ps(G.ax[k])),
+                                         _mm256_mul_ps(vry, _mm256_set1_ps(G.ay[k]))),
+                           _mm256_set1_ps(G.az[k]));
+  }
+  const __m256 near = _mm256_sub_ps(_mm256_sub_ps(d, _mm256_set1_ps(p.trunc_m)), _mm256_set1_ps(p.front_m));
+  const __m256i nb[3] = {_mm256_set1_epi32(g.nbx), _mm256_set1_epi32(g.nby), _mm256_set1_epi32(g.nbz)};
+  const __m256 zero = _mm256_setzero_ps(), eighth = _mm256_set1_ps(1.0f / 8.0f);
+  for (int s = 0; s < samples; ++s) {
+    const __m256 z = _mm256_add_ps(near, _mm256_set1_ps(offset[s]));
+    __m256i in = _mm256_castps_si256(_mm256_and_ps(ok, _mm256_cmp_ps(z, zero, _CMP_GT_OQ)));
+    __m256i b[3];
+    for (int k = 0; k < 3; ++k) {
+      const __m256 f = _mm256_add_ps(o[k], _mm256_mul_ps(z, dir[k]));
+      b[k] = _mm256_cvttps_epi32(_mm256_mul_ps(f, eighth));
+      in = _mm256_and_si256(in, _mm256_castps_si256(_mm256_cmp_ps(f, zero, _CMP_GE_OQ)));
+      in = _mm256_and_si256(in, _mm256_and_si256(_mm256_cmpgt_epi32(nb[k], b[k]),
+                                                 _mm256_cmpgt_epi32(b[k], _mm256_set1_epi32(-1))));
+    }
+    const __m256i idx = _mm256_add_epi32(
+        b[0], _mm256_mullo_epi32(nb[0], _mm256_add_epi32(b[1], _mm256_mullo_epi32(nb[1], b[2]))));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(blocks[s]), _mm256_blendv_epi8(_mm256_set1_epi32(-1), idx, in));
+  }
+  return lanes;
+}
 #endif
 
 /// Pass 2 for one block (corner voxel x0, y0, z0): each row of voxels in two steps, every
@@ -178,6 +224,19 @@ class CpuIntegrator final : public Integrator {
     rx_.resize(std::size_t(frame.width));
     for (int u = 0; u < frame.width; ++u) rx_[std::size_t(u)] = (float(u) - cam.cx) / cam.fx;
     const float* rx_of = rx_.data();
+    // Each pixel's confidence weight as a float, for the AVX2 passes (gathered like the depth).
+    const float* pixel_weight = nullptr;
+    const bool avx2 = use_avx2();
+    if (conf && avx2) {
+      weights_.resize(frame.depth_m.size());
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, weights_.size(), 16384),
+                        [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t q = r.begin(); q < r.end(); ++q) weights_[q] = pf_.conf_weight[conf[q] > 2 ? 2 : conf[q]];
+      });
+      pixel_weight = weights_.data();
+    }
+    const bool lanes_ok = avx2 && samples <= kMaxLaneSamples && volume_.geometry().block_count() < (std::size_t(1) << 31);
+    std::atomic<std::uint32_t>* stamps = stamps_.data();
     tbb::enumerable_thread_specific<std::vector<std::uint32_t>> lists;
     tbb::parallel_for(tbb::blocked_range<int>(0, frame.height, 8), [&](const tbb::blocked_range<int>& r) {
       auto& local = lists.local();
@@ -187,29 +246,47 @@ class CpuIntegrator final : public Integrator {
       long long seen[kRemember];
       for (long long& b : seen) b = -1;
       long long last = -1;
+      // Sample s of a pixel falls in block b (-1: none): claim b for this frame.
+      auto claim = [&](int s, long long b) {
+        if (b < 0 || b == last) return;
+        last = b;
+        if (s < kRemember) {
+          if (seen[s] == b) return;
+          seen[s] = b;
+        }
+        // A plain load first: most samples land in a block already claimed this frame, and
+        // an atomic exchange on a shared cache line would make the cores fight over it.
+        auto& st = stamps[std::size_t(b)];
+        if (st.load(std::memory_order_relaxed) == stamp) return;
+        if (st.exchange(stamp, std::memory_order_relaxed) != stamp) local.push_back(std::uint32_t(b));
+      };
+      const core::BlockGridF grid = grid_;
       for (int v = r.begin(); v < r.end(); ++v) {
         const float ry = (float(v) - cam.cy) / cam.fy;
-        for (int u = 0; u < frame.width; ++u) {
-          const float d = depth[std::size_t(v) * frame.width + u];
+        const std::size_t row = std::size_t(v) * frame.width;
+        int u = 0;
+#ifdef SF_HAVE_AVX2_PATH
+        // Eight pixels at a time in AVX2 lanes, their blocks then claimed in the scalar
+        // loop's order (pixel by pixel, sample by sample): the same blocks, the same list.
+        if (lanes_ok)
+          for (; u + 8 <= frame.width; u += 8) {
+            std::int32_t bl[kMaxLaneSamples][8];
+            const int lanes = pixel_blocks_avx2(depth + row + u, pixel_weight ? pixel_weight + row + u : nullptr,
+                                                rx_of + u, ry, rays, grid, pf_, offset, samples, bl);
+            for (int i = 0; i < 8; ++i)
+              if (lanes >> i & 1)
+                for (int s = 0; s < samples; ++s) claim(s, bl[s][i]);
+          }
+#endif
+        for (; u < frame.width; ++u) {
+          const float d = depth[row + u];
           if (!(d >= pf_.min_depth_m) || !(d <= pf_.max_depth_m)) continue;
-          if (conf && !(pf_.conf_weight[conf[std::size_t(v) * frame.width + u] > 2 ? 2 : conf[std::size_t(v) * frame.width + u]] > 0.0f)) continue;
+          if (conf && !(pf_.conf_weight[conf[row + u] > 2 ? 2 : conf[row + u]] > 0.0f)) continue;
           const core::PixelRayG ray = core::pixel_ray(rays, rx_of[u], ry);
           const float near = core::segment_near(pf_, d);
           for (int s = 0; s < samples; ++s) {
             const float z = near + (s < n_off ? offset[s] : core::segment_sample_offset(pf_, s, samples));
-            if (z <= 0.0f) continue;
-            const long long b = core::block_on_ray(grid_, ray, z);
-            if (b < 0 || b == last) continue;
-            last = b;
-            if (s < kRemember) {
-              if (seen[s] == b) continue;
-              seen[s] = b;
-            }
-            // A plain load first: most samples land in a block already claimed this frame, and
-            // an atomic exchange on a shared cache line would make the cores fight over it.
-            auto& st = stamps_[std::size_t(b)];
-            if (st.load(std::memory_order_relaxed) == stamp) continue;
-            if (st.exchange(stamp, std::memory_order_relaxed) != stamp) local.push_back(std::uint32_t(b));
+            claim(s, z <= 0.0f ? -1 : core::block_on_ray(grid, ray, z));
           }
         }
       }
@@ -222,18 +299,7 @@ class CpuIntegrator final : public Integrator {
     const VolumeGeometry& g = volume_.geometry();
     const int nbx = g.bx(), nby = g.by();
     const core::GridInCameraF gc = grid_in_camera(g, frame);
-    // Each pixel's confidence weight as a float, so that pass 2 gathers it like the depth.
-    const float* pixel_weight = nullptr;
-    if (conf && use_avx2()) {
-      weights_.resize(frame.depth_m.size());
-      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, weights_.size(), 16384),
-                        [&](const tbb::blocked_range<std::size_t>& r) {
-        for (std::size_t q = r.begin(); q < r.end(); ++q) weights_[q] = pf_.conf_weight[conf[q] > 2 ? 2 : conf[q]];
-      });
-      pixel_weight = weights_.data();
-    }
     const BlockJob job{&cam, &gc, depth, conf, pixel_weight, &pf_, volume_.data(), g.nx, g.ny, g.nz};
-    const bool avx2 = use_avx2();
     auto& touched = volume_.touched_blocks();
     std::atomic<std::size_t> updated{0};
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, blocks_.size(), 4),
