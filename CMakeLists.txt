@@ -152,10 +152,10 @@ if(SCANFORGE_TESTS)
         target_link_libraries(test_${d} PRIVATE ${test_lib} GTest::gtest GTest::gtest_main ${SCANFORGE_PRIVATE_DEPS})
         gtest_discover_tests(test_${d} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 1200 LABELS ${d})
         if(d STREQUAL "integrate")
-          # The same oracle test on the scalar path (the CPU integrator's AVX2 rows turned off).
-          add_test(NAME CpuIntegrator.BlockLoopGivesThePerVoxelFunctionsResult.Scalar
-                   COMMAND test_integrate --gtest_filter=CpuIntegrator.BlockLoopGivesThePerVoxelFunctionsResult)
-          set_tests_properties(CpuIntegrator.BlockLoopGivesThePerVoxelFunctionsResult.Scalar PROPERTIES
+          # The same oracle tests on the scalar path (the CPU integrator's AVX2 lanes turned off).
+          add_test(NAME CpuIntegrator.OracleTests.Scalar
+                   COMMAND test_integrate --gtest_filter=CpuIntegrator.BlockLoopGivesThePerVoxelFunctionsResult:CpuIntegrator.BlocksAreThoseTheSegmentsSamplesFallIn)
+          set_tests_properties(CpuIntegrator.OracleTests.Scalar PROPERTIES
                                ENVIRONMENT SCANFORGE_NO_AVX2=1 LABELS integrate TIMEOUT 600)
         endif()
       endif()

@@ -2,6 +2,7 @@
 #include <gtest/gtest.h>
 #include <tbb/global_control.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <vector>
@@ -9,6 +10,7 @@
 #include "core/tsdf_math.hpp"
 #include "scanforge/error.hpp"
 #include "integrate/cpu_integrator.hpp"
+#include "integrate/frame_blocks.hpp"
 #include "integrate/frame_params.hpp"
 #include "scanforge/integrate.hpp"
 #include "scanforge/volume.hpp"
@@ -312,19 +314,11 @@ TEST(CpuIntegrator, OccupiedBandBehindTheSurface) {
   EXPECT_GE(behind, 3u);
 }
 
-TEST(CpuIntegrator, BlockLoopGivesThePerVoxelFunctionsResult) {
-  // The CPU loop splits the shared per-voxel update (projection for a row of voxels at once,
-  // then the updates, full rows in AVX2 lanes where the CPU has them; ctest runs this test
-  // a second time with SCANFORGE_NO_AVX2=1 for the scalar path); the CUDA kernel calls
-  // core::integrate_voxel_cam per voxel. Both must give the same bits: three frames against
-  // that function applied, frame after frame, to every voxel of the blocks each frame
-  // touches, on tilted, noisy depth maps with holes and NaNs and mixed confidence, seen from
-  // rotated cameras, whose views leave part of the grid (and of some blocks) outside the
-  // image and behind the camera. The grid's x size is not a multiple of 8 (partial rows).
-  VolumeGeometry g = small_grid();
-  g.nx = 29;
-  g.nz = 60;
-  g.origin_m = {-0.06, -0.06, -0.05};
+namespace {
+/// Three tilted, noisy depth maps with holes and NaNs and mixed confidence (the last frame
+/// without), seen from rotated cameras off the axis, 24 pixels wide (three groups of eight
+/// AVX2 lanes), for the oracle tests below.
+std::vector<Frame> oracle_frames() {
   std::uint32_t rng = 12345;
   auto next = [&] {
     rng = rng * 1664525u + 1013904223u;
@@ -352,6 +346,72 @@ TEST(CpuIntegrator, BlockLoopGivesThePerVoxelFunctionsResult) {
     if (k == 2) f.confidence.clear();  // a frame without confidence
     frames.push_back(f);
   }
+  return frames;
+}
+
+VolumeGeometry oracle_grid() {
+  VolumeGeometry g = small_grid();
+  g.nx = 29;  // not a multiple of 8: partial rows
+  g.nz = 60;
+  g.origin_m = {-0.06, -0.06, -0.05};
+  return g;
+}
+}  // namespace
+
+TEST(CpuIntegrator, BlocksAreThoseTheSegmentsSamplesFallIn) {
+  // Pass 1 (eight pixels at a time in AVX2 lanes where the CPU has them; ctest runs this test
+  // again with SCANFORGE_NO_AVX2=1) against the definition: every sample of every usable
+  // pixel's segment, core::block_on_ray, nothing else. Low-confidence pixels weigh 0 in one
+  // of the settings, so they must not mark blocks there.
+  const VolumeGeometry g = oracle_grid();
+  IntegrationParams low_ignored;
+  low_ignored.weight_low = 0.0f;
+  IntegrationParams plain;
+  plain.front_trunc = 0;
+  plain.behind_trunc = 0;
+  for (const IntegrationParams& ip : {IntegrationParams{}, low_ignored, plain})
+    for (const Frame& f : oracle_frames()) {
+      auto integ = make_cpu_integrator(g, ip);
+      integ->integrate(f);
+      const core::IntegrateParamsF pf = core_params(ip);
+      const core::GridRaysF rays = grid_rays(g, f);
+      const core::BlockGridF bg = block_grid(g);
+      const core::CameraF cam = camera_of(f);
+      const int samples = core::segment_samples(core::segment_length(pf), float(g.voxel_size_m) * 8);
+      std::vector<std::uint8_t> want(g.block_count(), 0);
+      for (int v = 0; v < f.height; ++v)
+        for (int u = 0; u < f.width; ++u) {
+          const std::size_t q = std::size_t(v) * f.width + u;
+          const float d = f.depth_m[q];
+          if (!(d >= pf.min_depth_m && d <= pf.max_depth_m)) continue;
+          if (!f.confidence.empty() && !(pf.conf_weight[std::min<int>(f.confidence[q], 2)] > 0.0f)) continue;
+          const core::PixelRayG ray =
+              core::pixel_ray(rays, (float(u) - cam.cx) / cam.fx, (float(v) - cam.cy) / cam.fy);
+          for (int s = 0; s < samples; ++s) {
+            const float z = core::segment_sample_z(pf, d, s, samples);
+            if (z <= 0.0f) continue;
+            const long long b = core::block_on_ray(bg, ray, z);
+            if (b >= 0) want[std::size_t(b)] = 1;
+          }
+        }
+      std::size_t n = 0;
+      for (auto w : want) n += w;
+      EXPECT_GT(n, 0u);
+      EXPECT_EQ(integ->volume().touched_blocks(), want);
+    }
+}
+
+TEST(CpuIntegrator, BlockLoopGivesThePerVoxelFunctionsResult) {
+  // The CPU loop splits the shared per-voxel update (projection for a row of voxels at once,
+  // then the updates, full rows in AVX2 lanes where the CPU has them; ctest runs this test
+  // a second time with SCANFORGE_NO_AVX2=1 for the scalar path); the CUDA kernel calls
+  // core::integrate_voxel_cam per voxel. Both must give the same bits: three frames against
+  // that function applied, frame after frame, to every voxel of the blocks each frame
+  // touches, on tilted, noisy depth maps with holes and NaNs and mixed confidence, seen from
+  // rotated cameras, whose views leave part of the grid (and of some blocks) outside the
+  // image and behind the camera. The grid's x size is not a multiple of 8 (partial rows).
+  const VolumeGeometry g = oracle_grid();
+  const std::vector<Frame> frames = oracle_frames();
   for (const IntegrationParams& ip : {IntegrationParams{}, [] {
                                         IntegrationParams p;
                                         p.front_trunc = 0;
