@@ -46,19 +46,35 @@ struct BlockJob {
 
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
 #define SF_HAVE_AVX2_PATH 1
-/// integrate_voxel_at for a full row of 8 voxels in AVX2 lanes: the same float operations
-/// in the same order (no FMA), so every voxel gets bitwise the value of the per-voxel
-/// function (a test checks the block loop against it voxel for voxel). The row's voxels
-/// (tsdf, weight pairs) are de-interleaved into the lane order 0 1 4 5 2 3 6 7, which is
-/// what one shuffle gives and one unpack undoes; the pixels are permuted to match.
-__attribute__((target("avx2"))) std::size_t update_row_avx2(Voxel* row, const int* pu, const int* pv,
-                                                            const float* pz, const BlockJob& j) {
+/// A full row of 8 voxels (x0 .. x0 + 7 of the row whose camera point is rc) in AVX2 lanes:
+/// core::grid_voxel_in_camera, core::project_pixel and core::integrate_voxel_at with the same
+/// float operations in the same order (no FMA), so every voxel gets bitwise the value of the
+/// per-voxel functions (a test checks the block loop against them voxel for voxel). The
+/// lanes hold the voxels in the order 0 1 4 5 2 3 6 7: what one shuffle of the row's
+/// (tsdf, weight) pairs gives and one unpack undoes.
+__attribute__((target("avx2"))) std::size_t update_row_avx2(Voxel* row, const float* rc, int x0, const BlockJob& j) {
   const core::CameraF& cam = *j.cam;
+  const core::GridInCameraF& gc = *j.gc;
   const core::IntegrateParamsF& p = *j.p;
-  const __m256i order = _mm256_setr_epi32(0, 1, 4, 5, 2, 3, 6, 7);
-  const __m256i u = _mm256_permutevar8x32_epi32(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(pu)), order);
-  const __m256i v = _mm256_permutevar8x32_epi32(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(pv)), order);
-  const __m256 zc = _mm256_permutevar8x32_ps(_mm256_loadu_ps(pz), order);
+  const __m256 x = _mm256_cvtepi32_ps(_mm256_add_epi32(_mm256_set1_epi32(x0), _mm256_setr_epi32(0, 1, 4, 5, 2, 3, 6, 7)));
+  const __m256 xc = _mm256_add_ps(_mm256_set1_ps(rc[0]), _mm256_mul_ps(x, _mm256_set1_ps(gc.a0[0])));
+  const __m256 yc = _mm256_add_ps(_mm256_set1_ps(rc[1]), _mm256_mul_ps(x, _mm256_set1_ps(gc.a0[1])));
+  const __m256 zc = _mm256_add_ps(_mm256_set1_ps(rc[2]), _mm256_mul_ps(x, _mm256_set1_ps(gc.a0[2])));
+  // project_pixel: the nearest pixel, (-1, -1) behind the camera or left of / above the image,
+  // clamped to (width, height) beyond it.
+  const __m256 inv_z = _mm256_div_ps(_mm256_set1_ps(1.0f), zc);
+  const __m256 half = _mm256_set1_ps(0.5f), zero = _mm256_setzero_ps(), minus1 = _mm256_set1_ps(-1.0f);
+  const __m256 ru = _mm256_add_ps(
+      _mm256_add_ps(_mm256_mul_ps(_mm256_mul_ps(_mm256_set1_ps(cam.fx), xc), inv_z), _mm256_set1_ps(cam.cx)), half);
+  const __m256 rv = _mm256_add_ps(
+      _mm256_add_ps(_mm256_mul_ps(_mm256_mul_ps(_mm256_set1_ps(cam.fy), yc), inv_z), _mm256_set1_ps(cam.cy)), half);
+  const __m256 front = _mm256_and_ps(_mm256_cmp_ps(zc, zero, _CMP_GT_OQ),
+                                     _mm256_and_ps(_mm256_cmp_ps(ru, zero, _CMP_GE_OQ), _mm256_cmp_ps(rv, zero, _CMP_GE_OQ)));
+  __m256 cu = _mm256_blendv_ps(minus1, ru, front), cv = _mm256_blendv_ps(minus1, rv, front);
+  const __m256 Wf = _mm256_set1_ps(float(cam.width)), Hf = _mm256_set1_ps(float(cam.height));
+  cu = _mm256_blendv_ps(Wf, cu, _mm256_cmp_ps(cu, Wf, _CMP_LT_OQ));
+  cv = _mm256_blendv_ps(Hf, cv, _mm256_cmp_ps(cv, Hf, _CMP_LT_OQ));
+  const __m256i u = _mm256_cvttps_epi32(cu), v = _mm256_cvttps_epi32(cv);
   // in_image: 0 <= u < width and 0 <= v < height.
   const __m256i in = _mm256_and_si256(
       _mm256_and_si256(_mm256_cmpgt_epi32(u, _mm256_set1_epi32(-1)), _mm256_cmpgt_epi32(v, _mm256_set1_epi32(-1))),
@@ -159,6 +175,12 @@ std::size_t update_block(const BlockJob& j, int x0, int y0, int z0, bool avx2) {
       Voxel* row = j.vox + (std::size_t(x0) + std::size_t(j.nx) * (std::size_t(y) + std::size_t(j.ny) * z));
       float rc[3];
       core::grid_row_in_camera(gc, y, z, rc);
+#ifdef SF_HAVE_AVX2_PATH
+      if (avx2 && n == kBlockSide) {
+        n_up += update_row_avx2(row, rc, x0, j);
+        continue;
+      }
+#endif
       int pu[kBlockSide], pv[kBlockSide];
       float pz[kBlockSide];
       for (int i = 0; i < kBlockSide; ++i) {
@@ -167,12 +189,6 @@ std::size_t update_block(const BlockJob& j, int x0, int y0, int z0, bool avx2) {
         core::project_pixel(cam, xc, yc, zc, pu[i], pv[i]);
         pz[i] = zc;
       }
-#ifdef SF_HAVE_AVX2_PATH
-      if (avx2 && n == kBlockSide) {
-        n_up += update_row_avx2(row, pu, pv, pz, j);
-        continue;
-      }
-#endif
       for (int i = 0; i < n; ++i) {
         if (!core::in_image(cam, pu[i], pv[i])) continue;
         n_up += core::integrate_voxel_at(row[i].tsdf, row[i].weight, pz[i], pv[i] * cam.width + pu[i], j.depth,
