@@ -198,6 +198,21 @@ std::size_t update_block(const BlockJob& j, int x0, int y0, int z0, bool avx2) {
   return n_up;
 }
 
+/// Asks for the voxels of block b (its 64 row pieces, spread over 8 planes of the grid) ahead
+/// of its update: no hardware prefetcher guesses that pattern.
+void prefetch_block(const BlockJob& j, std::uint32_t b, int nbx, int nby) {
+  const int x0 = int(b % unsigned(nbx)) * kBlockSide, y0 = int((b / unsigned(nbx)) % unsigned(nby)) * kBlockSide,
+            z0 = int(b / (unsigned(nbx) * unsigned(nby))) * kBlockSide;
+  const int xl = std::min(x0 + kBlockSide, j.nx) - 1, y1 = std::min(y0 + kBlockSide, j.ny),
+            z1 = std::min(z0 + kBlockSide, j.nz);
+  for (int z = z0; z < z1; ++z)
+    for (int y = y0; y < y1; ++y) {
+      const Voxel* row = j.vox + (std::size_t(j.nx) * (std::size_t(y) + std::size_t(j.ny) * z));
+      __builtin_prefetch(row + x0, 1);
+      __builtin_prefetch(row + xl, 1);
+    }
+}
+
 /// Whether this CPU runs update_row_avx2 (checked once). SCANFORGE_NO_AVX2=1 turns it off,
 /// for the tests that compare both paths.
 bool use_avx2() {
@@ -326,6 +341,7 @@ class CpuIntegrator final : public Integrator {
         touched[b] = 1;
         const int bx = int(b % nbx), by = int((b / nbx) % nby), bz = int(b / (std::size_t(nbx) * nby));
         const int x0 = bx * kBlockSide, y0 = by * kBlockSide, z0 = bz * kBlockSide;
+        if (i + 1 < r.end()) prefetch_block(job, blocks_[i + 1], nbx, nby);
         n_up += update_block(job, x0, y0, z0, avx2);
       }
       updated.fetch_add(n_up, std::memory_order_relaxed);
