@@ -154,7 +154,7 @@ if(SCANFORGE_TESTS)
         if(d STREQUAL "integrate")
           # The same oracle tests on the scalar path (the CPU integrator's AVX2 lanes turned off).
           add_test(NAME CpuIntegrator.OracleTests.Scalar
-                   COMMAND test_integrate --gtest_filter=CpuIntegrator.BlockLoopGivesThePerVoxelFunctionsResult:CpuIntegrator.BlocksAreThoseTheSegmentsSamplesFallIn)
+                   COMMAND test_integrate --gtest_filter=CpuIntegrator.BlockLoopGivesThePerVoxelFunctionsResult:CpuIntegrator.BlocksAreThoseTheSegmentsSamplesFallIn:CpuIntegrator.CarvingIsTheSeenEmptyRuleFrameAfterFrame)
           set_tests_properties(CpuIntegrator.OracleTests.Scalar PROPERTIES
                                ENVIRONMENT SCANFORGE_NO_AVX2=1 LABELS integrate TIMEOUT 600)
         endif()

@@ -158,6 +158,50 @@ __attribute__((target("avx2"))) int pixel_blocks_avx2(const float* depth_row, co
   }
   return lanes;
 }
+
+/// core::block_view of the eight blocks (bx0 .. bx0 + 7, by, bz) in AVX2 lanes, the same
+/// float operations in the same order: the views into views[lane], and the lanes whose
+/// block is entirely in front of the camera as the result's bits.
+__attribute__((target("avx2"))) int block_views_avx2(const core::BlockGridF& g, const core::CameraF& cam,
+                                                     const core::IntegrateParamsF& p, int bx0, int by, int bz,
+                                                     core::BlockView* views) {
+  const __m256i x8 = _mm256_slli_epi32(_mm256_add_epi32(_mm256_set1_epi32(bx0), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7)), 3);
+  __m256 front = _mm256_castsi256_ps(_mm256_set1_epi32(-1));
+  __m256 umin = _mm256_set1_ps(1e30f), umax = _mm256_set1_ps(-1e30f), vmin = umin, vmax = umax,
+         zmax = _mm256_setzero_ps();
+  const float* T = cam.T_cw;
+  for (int c = 0; c < 8; ++c) {
+    const __m256 xw = _mm256_add_ps(
+        _mm256_set1_ps(g.origin[0]),
+        _mm256_mul_ps(_mm256_set1_ps(g.voxel_size),
+                      _mm256_cvtepi32_ps(_mm256_add_epi32(x8, _mm256_set1_epi32((c & 1) ? 7 : 0)))));
+    const float yw = g.origin[1] + g.voxel_size * float(by * 8 + ((c & 2) ? 7 : 0));
+    const float zw = g.origin[2] + g.voxel_size * float(bz * 8 + ((c & 4) ? 7 : 0));
+    __m256 q[3];
+    for (int k = 0; k < 3; ++k)  // transform_point: ((T0 x + T1 y) + T2 z) + T3
+      q[k] = _mm256_add_ps(_mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(_mm256_set1_ps(T[4 * k]), xw),
+                                                       _mm256_set1_ps(T[4 * k + 1] * yw)),
+                                         _mm256_set1_ps(T[4 * k + 2] * zw)),
+                           _mm256_set1_ps(T[4 * k + 3]));
+    front = _mm256_and_ps(front, _mm256_cmp_ps(q[2], _mm256_set1_ps(p.min_depth_m), _CMP_GT_OQ));
+    const __m256 iz = _mm256_div_ps(_mm256_set1_ps(1.0f), q[2]);
+    const __m256 u = _mm256_add_ps(_mm256_mul_ps(_mm256_mul_ps(_mm256_set1_ps(cam.fx), q[0]), iz), _mm256_set1_ps(cam.cx));
+    const __m256 v = _mm256_add_ps(_mm256_mul_ps(_mm256_mul_ps(_mm256_set1_ps(cam.fy), q[1]), iz), _mm256_set1_ps(cam.cy));
+    umin = _mm256_min_ps(u, umin);  // u < umin ? u : umin, as the scalar code
+    umax = _mm256_max_ps(u, umax);
+    vmin = _mm256_min_ps(v, vmin);
+    vmax = _mm256_max_ps(v, vmax);
+    zmax = _mm256_max_ps(q[2], zmax);
+  }
+  alignas(32) float a[5][8];
+  _mm256_store_ps(a[0], umin);
+  _mm256_store_ps(a[1], umax);
+  _mm256_store_ps(a[2], vmin);
+  _mm256_store_ps(a[3], vmax);
+  _mm256_store_ps(a[4], zmax);
+  for (int i = 0; i < 8; ++i) views[i] = {a[0][i], a[1][i], a[2][i], a[3][i], a[4][i]};
+  return _mm256_movemask_ps(front);
+}
 #endif
 
 /// Pass 2 for one block (corner voxel x0, y0, z0): each row of voxels in two steps, every
@@ -352,12 +396,28 @@ class CpuIntegrator final : public Integrator {
     const int nbz = g.bz();
     tbb::parallel_for(tbb::blocked_range<int>(0, nbz), [&](const tbb::blocked_range<int>& r) {
       for (int bz = r.begin(); bz < r.end(); ++bz)
-        for (int by = 0; by < nby; ++by)
-          for (int bx = 0; bx < nbx; ++bx) {
-            const std::size_t b = std::size_t(bx) + std::size_t(nbx) * (std::size_t(by) + std::size_t(nby) * bz);
+        for (int by = 0; by < nby; ++by) {
+          const std::size_t row = std::size_t(nbx) * (std::size_t(by) + std::size_t(nby) * bz);
+          int bx = 0;
+#ifdef SF_HAVE_AVX2_PATH
+          // Eight blocks' views at a time in AVX2 lanes, then the pyramid test per block.
+          if (avx2)
+            for (; bx + 8 <= nbx; bx += 8) {
+              core::BlockView bv[8];
+              const int in_front = block_views_avx2(grid_, cam, pf_, bx, by, bz, bv);
+              for (int i = 0; i < 8; ++i) {
+                const std::size_t b = row + std::size_t(bx + i);
+                if ((in_front >> i & 1) && !free_blocks[b] && core::block_view_empty(bv[i], cam, pyr, pf_))
+                  free_blocks[b] = core::count_empty_view(empty_count_[b], pf_);
+              }
+            }
+#endif
+          for (; bx < nbx; ++bx) {
+            const std::size_t b = row + std::size_t(bx);
             if (!free_blocks[b] && core::block_seen_empty(grid_, cam, pyr, pf_, bx, by, bz))
               free_blocks[b] = core::count_empty_view(empty_count_[b], pf_);
           }
+        }
     });
     total_ += updated.load();
     return updated.load();

@@ -86,10 +86,16 @@ SF_HD float pyramid_min(const DepthPyramidView& p, int u0, int v0, int u1, int v
   return m;
 }
 
-/// True when every voxel centre of block (bx, by, bz) projects into the image and lies more
-/// than mu in front of the surface measured at its pixel: the frame saw the whole block empty.
-SF_HD bool block_seen_empty(const BlockGridF& g, const CameraF& cam, const DepthPyramidView& pyr,
-                            const IntegrateParamsF& p, int bx, int by, int bz, std::size_t data_offset = 0) {
+/// Where a block's voxel centres appear in a frame: the bounding box of its eight corners'
+/// projections and the largest camera depth among them.
+struct BlockView {
+  float umin, umax, vmin, vmax, zmax;
+};
+
+/// The view of block (bx, by, bz); false when a corner is not in front of the camera (beyond
+/// min_depth), in which case the frame did not see the whole block.
+SF_HD bool block_view(const BlockGridF& g, const CameraF& cam, const IntegrateParamsF& p, int bx, int by, int bz,
+                      BlockView& out) {
   float umin = 1e30f, umax = -1e30f, vmin = 1e30f, vmax = -1e30f, zmax = 0.0f;
   for (int c = 0; c < 8; ++c) {
     // Corners of the box spanned by the block's voxel centres.
@@ -107,11 +113,27 @@ SF_HD bool block_seen_empty(const BlockGridF& g, const CameraF& cam, const Depth
     vmax = v > vmax ? v : vmax;
     zmax = zc > zmax ? zc : zmax;
   }
+  out = {umin, umax, vmin, vmax, zmax};
+  return true;
+}
+
+/// True when a block whose view is `bv` lies, every voxel centre of it, inside the image and
+/// more than mu in front of the surface measured at its pixel: the frame saw it empty.
+SF_HD bool block_view_empty(const BlockView& bv, const CameraF& cam, const DepthPyramidView& pyr,
+                            const IntegrateParamsF& p, std::size_t data_offset = 0) {
   // Voxels sample the nearest pixel: the pixels their centres can reach.
-  const float fu0 = umin + 0.5f, fu1 = umax + 0.5f, fv0 = vmin + 0.5f, fv1 = vmax + 0.5f;
+  const float fu0 = bv.umin + 0.5f, fu1 = bv.umax + 0.5f, fv0 = bv.vmin + 0.5f, fv1 = bv.vmax + 0.5f;
   if (!(fu0 >= 0.0f) || !(fv0 >= 0.0f) || !(fu1 < float(cam.width)) || !(fv1 < float(cam.height))) return false;
   const float dmin = pyramid_min(pyr, int(fu0), int(fv0), int(fu1), int(fv1), data_offset);
-  return dmin > 0.0f && dmin - zmax > p.trunc_m;
+  return dmin > 0.0f && dmin - bv.zmax > p.trunc_m;
+}
+
+/// True when every voxel centre of block (bx, by, bz) projects into the image and lies more
+/// than mu in front of the surface measured at its pixel: the frame saw the whole block empty.
+SF_HD bool block_seen_empty(const BlockGridF& g, const CameraF& cam, const DepthPyramidView& pyr,
+                            const IntegrateParamsF& p, int bx, int by, int bz, std::size_t data_offset = 0) {
+  BlockView bv;
+  return block_view(g, cam, p, bx, by, bz, bv) && block_view_empty(bv, cam, pyr, p, data_offset);
 }
 
 /// Counts one more frame that saw a block empty; returns 1 once carve_frames frames have.

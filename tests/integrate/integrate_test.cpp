@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <vector>
 
@@ -460,4 +461,68 @@ TEST(CpuIntegrator, BlockLoopGivesThePerVoxelFunctionsResult) {
     EXPECT_GT(averaged, 100u);
     EXPECT_EQ(std::memcmp(got.data(), want.data(), got.size() * sizeof(Voxel)), 0);
   }
+}
+
+TEST(CpuIntegrator, CarvingIsTheSeenEmptyRuleFrameAfterFrame) {
+  // Pass 3 (eight blocks at a time in AVX2 lanes where the CPU has them; ctest runs this
+  // test again with SCANFORGE_NO_AVX2=1) against core::block_seen_empty applied to every
+  // block, frame after frame: a wide grid (19 blocks along x, the last one partial) seen
+  // through noisy, holed depth maps of a far wall from turned cameras, some blocks out of
+  // the view, some behind the camera.
+  VolumeGeometry g;
+  g.voxel_size_m = 0.01;
+  g.nx = 150;
+  g.ny = 40;
+  g.nz = 48;
+  g.origin_m = {-0.75, -0.2, -0.1};
+  IntegrationParams ip;
+  ip.truncation_m = 0.04;
+  ip.carve_min_frames = 2;
+  std::uint32_t rng = 777;
+  auto next = [&] {
+    rng = rng * 1664525u + 1013904223u;
+    return float(rng >> 8) / float(1u << 24);
+  };
+  std::vector<Frame> frames;
+  for (int k = 0; k < 4; ++k) {
+    Frame f = plane_frame(1.2f, 160, 120, 2, k != 1);
+    f.K = {90.0, 90.0, 79.5, 59.5, 160, 120};
+    for (int v = 0; v < f.height; ++v)
+      for (int u = 0; u < f.width; ++u) {
+        float& d = f.depth_m[std::size_t(v) * f.width + u];
+        d += 0.05f * (next() - 0.5f);
+        if (u >= 20 + 10 * k && u < 40 + 10 * k && v >= 30 && v < 50) d = 0.0f;  // a hole
+      }
+    const double a = -0.3 + 0.2 * k;
+    f.T_world_camera.R.m[0][0] = std::cos(a);
+    f.T_world_camera.R.m[0][2] = std::sin(a);
+    f.T_world_camera.R.m[2][0] = -std::sin(a);
+    f.T_world_camera.R.m[2][2] = std::cos(a);
+    f.T_world_camera.t = {0.05 * k - 0.1, 0.0, -0.2 + 0.1 * k};
+    frames.push_back(f);
+  }
+  auto integ = make_cpu_integrator(g, ip);
+  const core::IntegrateParamsF pf = core_params(ip);
+  const core::BlockGridF bg = block_grid(g);
+  std::vector<std::uint8_t> want(g.block_count(), 0), count(g.block_count(), 0);
+  std::vector<float> pyramid;
+  std::size_t changed = 0;
+  for (const Frame& f : frames) {
+    integ->integrate(f);
+    const core::DepthPyramidView pyr = build_depth_pyramid(f, pf, pyramid);
+    const core::CameraF cam = camera_of(f);
+    for (int bz = 0; bz < g.bz(); ++bz)
+      for (int by = 0; by < g.by(); ++by)
+        for (int bx = 0; bx < g.bx(); ++bx) {
+          const std::size_t b = std::size_t(bx) + std::size_t(g.bx()) * (std::size_t(by) + std::size_t(g.by()) * bz);
+          if (!want[b] && core::block_seen_empty(bg, cam, pyr, pf, bx, by, bz)) {
+            want[b] = core::count_empty_view(count[b], pf);
+            changed += want[b];
+          }
+        }
+    EXPECT_EQ(integ->volume().free_blocks(), want);
+  }
+  std::printf("[ carving  ] %zu of %zu blocks carved\n", changed, g.block_count());
+  EXPECT_GT(changed, 50u);
+  EXPECT_LT(changed, g.block_count());
 }
