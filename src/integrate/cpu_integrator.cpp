@@ -115,20 +115,26 @@ __attribute__((target("avx2"))) std::size_t update_row_avx2(Voxel* row, const fl
 
 /// Pass 1 for 8 pixels of a row (u0 .. u0 + 7) in AVX2 lanes: the block of every sample of
 /// each pixel's segment, as core::block_on_ray computes it (the same float operations, no
-/// FMA), into blocks[s][lane] (-1: no block), for `samples` <= kMaxLaneSamples. Returns the
-/// lanes whose pixel is usable (depth in range, non-zero confidence weight).
+/// FMA), into blocks[s][lane], for `samples` <= kMaxLaneSamples; fresh[s] has a bit for each
+/// lane whose sample s falls in a block that neither the pixel before it (in this group, or
+/// the last of the previous group: carry[s]) nor its own sample s - 1 fell in. Only those
+/// need claiming: the others were claimed a moment earlier (the frame's block set, and so
+/// the sorted list, do not depend on the order or repetition of claims). Returns whether any
+/// lane's pixel is usable (depth in range, non-zero confidence weight).
 constexpr int kMaxLaneSamples = 64;
-__attribute__((target("avx2"))) int pixel_blocks_avx2(const float* depth_row, const float* weight_row,
-                                                      const float* rx, float ry, const core::GridRaysF& G,
-                                                      const core::BlockGridF& g, const core::IntegrateParamsF& p,
-                                                      const float* offset, int samples,
-                                                      std::int32_t (*blocks)[8]) {
+__attribute__((target("avx2"))) bool pixel_blocks_avx2(const float* depth_row, const float* weight_row,
+                                                       const float* rx, float ry, const core::GridRaysF& G,
+                                                       const core::BlockGridF& g, const core::IntegrateParamsF& p,
+                                                       const float* offset, int samples,
+                                                       std::int32_t (*blocks)[8], int* fresh, std::int32_t* carry) {
   const __m256 d = _mm256_loadu_ps(depth_row);
   __m256 ok = _mm256_and_ps(_mm256_cmp_ps(d, _mm256_set1_ps(p.min_depth_m), _CMP_GE_OQ),
                             _mm256_cmp_ps(d, _mm256_set1_ps(p.max_depth_m), _CMP_LE_OQ));
   if (weight_row) ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_loadu_ps(weight_row), _mm256_setzero_ps(), _CMP_GT_OQ));
-  const int lanes = _mm256_movemask_ps(ok);
-  if (lanes == 0) return 0;
+  if (_mm256_movemask_ps(ok) == 0) {
+    for (int s = 0; s < samples; ++s) carry[s] = -1;
+    return false;
+  }
   // core::pixel_ray: d_k = (rx ax_k + ry ay_k) + az_k.
   const __m256 vrx = _mm256_loadu_ps(rx), vry = _mm256_set1_ps(ry);
   __m256 o[3], dir[3];
@@ -141,6 +147,8 @@ __attribute__((target("avx2"))) int pixel_blocks_avx2(const float* depth_row, co
   const __m256 near = _mm256_sub_ps(_mm256_sub_ps(d, _mm256_set1_ps(p.trunc_m)), _mm256_set1_ps(p.front_m));
   const __m256i nb[3] = {_mm256_set1_epi32(g.nbx), _mm256_set1_epi32(g.nby), _mm256_set1_epi32(g.nbz)};
   const __m256 zero = _mm256_setzero_ps(), eighth = _mm256_set1_ps(1.0f / 8.0f);
+  const __m256i none = _mm256_set1_epi32(-1), shift = _mm256_setr_epi32(0, 0, 1, 2, 3, 4, 5, 6);
+  __m256i before = none;  // sample s - 1's blocks
   for (int s = 0; s < samples; ++s) {
     const __m256 z = _mm256_add_ps(near, _mm256_set1_ps(offset[s]));
     __m256i in = _mm256_castps_si256(_mm256_and_ps(ok, _mm256_cmp_ps(z, zero, _CMP_GT_OQ)));
@@ -154,9 +162,16 @@ __attribute__((target("avx2"))) int pixel_blocks_avx2(const float* depth_row, co
     }
     const __m256i idx = _mm256_add_epi32(
         b[0], _mm256_mullo_epi32(nb[0], _mm256_add_epi32(b[1], _mm256_mullo_epi32(nb[1], b[2]))));
-    _mm256_storeu_si256(reinterpret_cast<__m256i*>(blocks[s]), _mm256_blendv_epi8(_mm256_set1_epi32(-1), idx, in));
+    const __m256i blk = _mm256_blendv_epi8(none, idx, in);
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(blocks[s]), blk);
+    // The previous pixel's sample s: lane i - 1, and for lane 0 the previous group's lane 7.
+    const __m256i left = _mm256_blend_epi32(_mm256_permutevar8x32_epi32(blk, shift), _mm256_set1_epi32(carry[s]), 1);
+    const __m256i seen = _mm256_or_si256(_mm256_cmpeq_epi32(blk, left), _mm256_cmpeq_epi32(blk, before));
+    fresh[s] = _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_andnot_si256(seen, in)));
+    carry[s] = _mm256_extract_epi32(blk, 7);
+    before = blk;
   }
-  return lanes;
+  return true;
 }
 
 /// core::block_view of the eight blocks (bx0 .. bx0 + 7, by, bz) in AVX2 lanes, the same
@@ -341,17 +356,21 @@ class CpuIntegrator final : public Integrator {
         const std::size_t row = std::size_t(v) * frame.width;
         int u = 0;
 #ifdef SF_HAVE_AVX2_PATH
-        // Eight pixels at a time in AVX2 lanes, their blocks then claimed in the scalar
-        // loop's order (pixel by pixel, sample by sample): the same blocks, the same list.
-        if (lanes_ok)
+        // Eight pixels at a time in AVX2 lanes, then the blocks not already claimed by the
+        // pixel before or the sample before: the same block set as the scalar loop.
+        if (lanes_ok) {
+          std::int32_t carry[kMaxLaneSamples];
+          for (int s = 0; s < samples; ++s) carry[s] = -1;
           for (; u + 8 <= frame.width; u += 8) {
             std::int32_t bl[kMaxLaneSamples][8];
-            const int lanes = pixel_blocks_avx2(depth + row + u, pixel_weight ? pixel_weight + row + u : nullptr,
-                                                rx_of + u, ry, rays, grid, pf_, offset, samples, bl);
-            for (int i = 0; i < 8; ++i)
-              if (lanes >> i & 1)
-                for (int s = 0; s < samples; ++s) claim(s, bl[s][i]);
+            int fresh[kMaxLaneSamples];
+            if (!pixel_blocks_avx2(depth + row + u, pixel_weight ? pixel_weight + row + u : nullptr, rx_of + u, ry,
+                                   rays, grid, pf_, offset, samples, bl, fresh, carry))
+              continue;
+            for (int s = 0; s < samples; ++s)
+              for (unsigned m = unsigned(fresh[s]); m; m &= m - 1) claim(s, bl[s][__builtin_ctz(m)]);
           }
+        }
 #endif
         for (; u < frame.width; ++u) {
           const float d = depth[row + u];
