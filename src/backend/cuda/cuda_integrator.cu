@@ -30,7 +30,7 @@ namespace scanforge::cuda {
 
 
 
-__global__ void mark_blocks(BatchArgs a, core::IntegrateParamsF p, core::BlockGridF g,
+__global__ void mark_blocks(const __grid_constant__ BatchArgs a, core::IntegrateParamsF p, core::BlockGridF g,
                             unsigned* __restrict__ masks, unsigned* __restrict__ list,
                             unsigned* __restrict__ count, unsigned capacity) {
   const int k = blockIdx.z;
@@ -64,7 +64,7 @@ __global__ void mark_blocks(BatchArgs a, core::IntegrateParamsF p, core::BlockGr
 }
 
 __global__ void __launch_bounds__(512) integrate_blocks(Voxel* __restrict__ vox, std::uint8_t* __restrict__ touched,
-                                 BatchArgs a, core::IntegrateParamsF p, int nx, int ny, int nz, int nbx,
+                                 const __grid_constant__ BatchArgs a, core::IntegrateParamsF p, int nx, int ny, int nz, int nbx,
                                  int nby, const unsigned* __restrict__ list, const unsigned* __restrict__ count,
                                  unsigned* __restrict__ masks, unsigned long long* __restrict__ updated) {
   __shared__ unsigned frames_of_block;
@@ -117,7 +117,7 @@ __global__ void __launch_bounds__(512) integrate_blocks(Voxel* __restrict__ vox,
 // pixels, as the CPU computes it. One pass per level: one thread per texel reading its whole
 // footprint from level 0 left the top level's single thread reading every pixel (a frame at
 // 256x192 took 980 us, 206 us after).
-__global__ void pyramid_base(BatchArgs a, core::IntegrateParamsF p, float* __restrict__ pyr) {
+__global__ void pyramid_base(const __grid_constant__ BatchArgs a, core::IntegrateParamsF p, float* __restrict__ pyr) {
   const FrameArgs& fa = a.f[blockIdx.y];
   const int n = fa.cam.width * fa.cam.height;
   const int pix = blockIdx.x * blockDim.x + threadIdx.x;
@@ -145,7 +145,7 @@ __global__ void pyramid_up(float* __restrict__ pyr, int stride, int in_off, int 
 
 // One thread per block of the grid, the batch's frames in order (as the CPU carves frame by
 // frame; carving reads and writes only these two per-block arrays, never the voxels).
-__global__ void carve_blocks(core::BlockGridF g, BatchArgs a, core::IntegrateParamsF p,
+__global__ void carve_blocks(core::BlockGridF g, const __grid_constant__ BatchArgs a, core::IntegrateParamsF p,
                              std::uint8_t* __restrict__ free_blocks, std::uint8_t* __restrict__ empty_count) {
   const unsigned b = blockIdx.x * blockDim.x + threadIdx.x;
   const unsigned nb = unsigned(g.nbx) * unsigned(g.nby) * unsigned(g.nbz);

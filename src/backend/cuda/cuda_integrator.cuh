@@ -46,18 +46,18 @@ struct DeviceFrame {
   const Frame* meta;         // pose, intrinsics, size (its pixel vectors are not read)
 };
 
-__global__ void mark_blocks(BatchArgs a, core::IntegrateParamsF p, core::BlockGridF g,
+__global__ void mark_blocks(const __grid_constant__ BatchArgs a, core::IntegrateParamsF p, core::BlockGridF g,
                             unsigned* __restrict__ masks, unsigned* __restrict__ list,
                             unsigned* __restrict__ count, unsigned capacity);
 __global__ void __launch_bounds__(512) integrate_blocks(Voxel* __restrict__ vox, std::uint8_t* __restrict__ touched,
-                                 BatchArgs a, core::IntegrateParamsF p, int nx, int ny, int nz, int nbx,
+                                 const __grid_constant__ BatchArgs a, core::IntegrateParamsF p, int nx, int ny, int nz, int nbx,
                                  int nby, const unsigned* __restrict__ list, const unsigned* __restrict__ count,
                                  unsigned* __restrict__ masks, unsigned long long* __restrict__ updated);
 __global__ void init_volume(Voxel* vox, std::size_t n);
-__global__ void pyramid_base(BatchArgs a, core::IntegrateParamsF p, float* __restrict__ pyr);
+__global__ void pyramid_base(const __grid_constant__ BatchArgs a, core::IntegrateParamsF p, float* __restrict__ pyr);
 __global__ void pyramid_up(float* __restrict__ pyr, int stride, int in_off, int wi, int hi, int out_off, int wo,
                            int ho);
-__global__ void carve_blocks(core::BlockGridF g, BatchArgs a, core::IntegrateParamsF p,
+__global__ void carve_blocks(core::BlockGridF g, const __grid_constant__ BatchArgs a, core::IntegrateParamsF p,
                              std::uint8_t* __restrict__ free_blocks, std::uint8_t* __restrict__ empty_count);
 
 /// Level sizes and offsets of the min-depth pyramid (as build_depth_pyramid lays it out).
