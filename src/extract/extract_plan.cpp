@@ -116,6 +116,12 @@ void gather_block_samples(const ExtractPlan& plan, std::size_t rank, bool gradie
   }
 }
 
+void prefetch_block_samples(const ExtractPlan& plan, std::size_t rank, bool gradient_layer) {
+  const int d = gradient_layer ? 2 : 1, s = gradient_layer ? kG : kCB + 1;
+  plan.field->prefetch_box(plan.coords[3 * rank] * kCB - d, plan.coords[3 * rank + 1] * kCB - d,
+                           plan.coords[3 * rank + 2] * kCB - d, s, s, s);
+}
+
 void gather_samples(const ExtractPlan& plan, std::size_t begin, std::size_t end, bool gradient_layer, float* val,
                     std::uint8_t* unobs) {
   tbb::parallel_for(tbb::blocked_range<std::size_t>(begin, end, 4), [&](const tbb::blocked_range<std::size_t>& r) {

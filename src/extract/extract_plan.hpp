@@ -49,6 +49,9 @@ ExtractPlan plan_extraction(const TsdfVolume& volume, const ExtractParams& param
 void gather_block_samples(const ExtractPlan& plan, std::size_t rank, bool gradient_layer, float* val,
                           std::uint8_t* unobs);
 
+/// Prefetches the voxels that gather_block_samples(plan, rank, gradient_layer, ...) reads.
+void prefetch_block_samples(const ExtractPlan& plan, std::size_t rank, bool gradient_layer);
+
 /// Gathers active blocks [begin, end) into consecutive mc::kGS slots, in parallel.
 void gather_samples(const ExtractPlan& plan, std::size_t begin, std::size_t end, bool gradient_layer, float* val,
                     std::uint8_t* unobs);

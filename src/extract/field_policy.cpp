@@ -29,8 +29,10 @@
 // 8^3 block in parallel, with one node for a block whose voxels all belong and a voxel-level
 // union-find only inside blocks that mix; votes are counted per block in parallel; only the
 // unions across block faces run sequentially, over deduplicated node pairs. Untouched blocks
-// are never read. The results depend only on the component structure, never on the order of
-// unions or on the number of threads.
+// are never read, and touched ones only once, in memory order: into two bit masks per 8-voxel
+// row (observed with tsdf < 0; member of an unobserved component), from which the labelling,
+// the votes and the void search work a row at a time. The results depend only on the
+// component structure, never on the order of unions or on the number of threads.
 #include "extract/field_policy.hpp"
 
 #include <oneapi/tbb/blocked_range.h>
@@ -40,6 +42,9 @@
 #include <array>
 #include <numeric>
 #include <utility>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 namespace scanforge::extract_detail {
 namespace {
@@ -55,16 +60,16 @@ std::uint32_t find_root(std::vector<std::uint32_t>& parent, std::uint32_t x) {
   return x;
 }
 
-/// Labels the 6-connected components of the voxels of one block with member[li] set (local
-/// index li = lx + 8 (ly + 8 lz), extents ex, ey, ez), in order of their first voxel.
-/// labels[li] gets the label or kNoLabel. Returns the count.
+/// Labels the 6-connected components of the member voxels of one block (bit lx of
+/// rows[ly + 8 lz], extents ey, ez; no bit beyond the block's x extent), in order of their first
+/// voxel. labels[lx + 8 (ly + 8 lz)] gets the label or kNoLabel. Returns the count.
 ///
 /// Works on runs: each 8-voxel row is a bit mask, split into runs of consecutive members
 /// (at most 4 per row); a run is joined to the runs it overlaps in the row below (y - 1) and
 /// the row behind (z - 1), the union keeping the smaller run. Runs are numbered in scan order,
 /// so a component's smallest run holds its first voxel and labels come out in the order of
 /// the components' first voxels, exactly as a voxel-by-voxel labelling numbers them.
-std::uint16_t label_block(const bool* member, int ex, int ey, int ez, std::uint16_t* labels) {
+std::uint16_t label_block(const std::uint8_t* rows, int ey, int ez, std::uint16_t* labels) {
   constexpr int kMaxRuns = 64 * 4;
   std::uint8_t run_bits[kMaxRuns];
   std::uint16_t parent[kMaxRuns];
@@ -93,9 +98,7 @@ std::uint16_t label_block(const bool* member, int ex, int ey, int ez, std::uint1
   for (int z = 0; z < ez; ++z)
     for (int y = 0; y < ey; ++y) {
       const int row = y + kB * z;
-      const bool* mrow = member + kB * row;
-      unsigned m = 0;
-      for (int x = 0; x < ex; ++x) m |= unsigned(mrow[x]) << x;
+      unsigned m = rows[row];
       row_begin[row] = nr;
       while (m) {
         const unsigned low = m & (0u - m);
@@ -126,6 +129,46 @@ std::uint16_t label_block(const bool* member, int ex, int ey, int ez, std::uint1
       }
     }
   return n;
+}
+
+/// Set bits of an 8-bit mask (no popcnt instruction in the baseline x86-64 target).
+inline int popcount8(unsigned x) {
+  x = x - ((x >> 1) & 0x55u);
+  x = (x & 0x33u) + ((x >> 2) & 0x33u);
+  return int((x + (x >> 4)) & 0x0Fu);
+}
+
+/// Row masks of the n (<= 8) voxels at `row`: bit x of `observed` when voxel x is observed, of
+/// `inside` when it is observed with tsdf < 0. A full row takes four SSE2 compares per mask.
+inline void row_masks(const Voxel* row, int n, bool all_observed, float min_weight, unsigned& observed,
+                      unsigned& inside) {
+#if defined(__SSE2__)
+  static_assert(sizeof(Voxel) == 2 * sizeof(float), "voxels are (tsdf, weight) pairs");
+  if (n == kB) {
+    const float* f = &row[0].tsdf;
+    const __m128 all = _mm_castsi128_ps(_mm_set1_epi32(all_observed ? -1 : 0)), min_w = _mm_set1_ps(min_weight);
+    unsigned mo = 0, mi = 0;
+    for (int h = 0; h < 2; ++h) {
+      const __m128 a = _mm_loadu_ps(f + 8 * h), b = _mm_loadu_ps(f + 8 * h + 4);
+      const __m128 t = _mm_shuffle_ps(a, b, _MM_SHUFFLE(2, 0, 2, 0)), w = _mm_shuffle_ps(a, b, _MM_SHUFFLE(3, 1, 3, 1));
+      const __m128 obs = _mm_and_ps(_mm_cmpord_ps(t, t), _mm_or_ps(all, _mm_cmpge_ps(w, min_w)));
+      mo |= unsigned(_mm_movemask_ps(obs)) << (4 * h);
+      mi |= unsigned(_mm_movemask_ps(_mm_and_ps(obs, _mm_cmplt_ps(t, _mm_setzero_ps())))) << (4 * h);
+    }
+    observed = mo;
+    inside = mi;
+    return;
+  }
+#endif
+  unsigned mo = 0, mi = 0;
+  for (int x = 0; x < n; ++x) {
+    const float t = row[x].tsdf, w = row[x].weight;
+    const unsigned obs = unsigned(t == t) & (unsigned(all_observed) | unsigned(w >= min_weight));
+    mo |= obs << x;
+    mi |= (obs & unsigned(t < 0.0f)) << x;
+  }
+  observed = mo;
+  inside = mi;
 }
 
 template <class Body>
@@ -163,9 +206,9 @@ void SparseComponents::build(const BlockGrid& grid, std::vector<std::uint8_t> ki
     if (kind_[b] != 2) return;
     int x0, y0, z0, x1, y1, z1;
     grid.extents(b, x0, y0, z0, x1, y1, z1);
-    bool member[512] = {};
-    mask(b, member);
-    n_local[b] = label_block(member, x1 - x0, y1 - y0, z1 - z0, labels_.data() + label_offset_[b]);
+    std::uint8_t rows[64] = {};
+    mask(b, rows);
+    n_local[b] = label_block(rows, y1 - y0, z1 - z0, labels_.data() + label_offset_[b]);
   });
   node_base_.assign(nb + 1, 0);
   for (std::size_t b = 0; b < nb; ++b) node_base_[b + 1] = node_base_[b] + n_local[b];
@@ -190,8 +233,11 @@ void SparseComponents::build(const BlockGrid& grid, std::vector<std::uint8_t> ki
         continue;
       }
       int n = 0;
+      // Neighbouring face voxels mostly repeat the last pair: skipped before the sort.
       auto add = [&](std::int64_t p, std::int64_t q) {
-        if (p >= 0 && q >= 0) face[n++] = {std::uint32_t(p), std::uint32_t(q)};
+        if (p < 0 || q < 0) return;
+        const std::pair<std::uint32_t, std::uint32_t> pq{std::uint32_t(p), std::uint32_t(q)};
+        if (n == 0 || face[n - 1] != pq) face[n++] = pq;
       };
       if (axis == 0) {
         for (int z = z0; z < z1; ++z)
@@ -239,69 +285,109 @@ FilledField::FilledField(const TsdfVolume& volume, float min_weight)
   auto vindex = [&](int x, int y, int z) {
     return std::size_t(x) + std::size_t(nx) * (std::size_t(y) + std::size_t(ny) * z);
   };
-  auto is_observed = [&](const Voxel& v) { return v.tsdf == v.tsdf && (all_observed || v.weight >= min_weight); };
-  auto block_of = [&](int x, int y, int z) { return grid_.index(x / kB, y / kB, z / kB); };
+  // Bits of the voxels of block column i in a row mask.
+  auto x_bits = [&](int i) { return (1u << (std::min(nx, i * kB + kB) - i * kB)) - 1u; };
 
-  // ---- 1. Block kinds and the signs of observed voxels (parallel).
+  // ---- 1. Block kinds and, per block, two row masks (row ly + 8 lz, bit lx) that every later
+  // step reads instead of the voxels: the observed voxels with tsdf < 0 (none in untouched
+  // blocks, which hold (1, 0)) and the members of the unobserved components (every voxel of an
+  // all-unobserved block, the unobserved voxels of a mixed one, none elsewhere). Parallel over
+  // rows of blocks along x, each read in memory order, voxel row after voxel row.
   std::vector<std::uint8_t> kinds(nb, 0);
-  parallel_blocks(nb, [&](std::size_t b) {
-    VoxelBlock& B = blocks_[b];
-    if (!is_touched(b)) {
-      if (all_observed || is_free(b)) {
-        B.kind = BlockKind::outside_constant;
-        B.has_outside = 1;
-      } else {
-        B.kind = BlockKind::unobserved;
-        kinds[b] = 1;
-      }
-      return;
-    }
-    int x0, y0, z0, x1, y1, z1;
-    grid_.extents(b, x0, y0, z0, x1, y1, z1);
-    // Branch-free, with the settings in locals (no reloads through the lambda's captures).
+  std::vector<std::uint8_t> inside_rows(64 * nb, 0), member_rows(64 * nb, 0);
+  const int bxn = grid_.bx, byn = grid_.by, bzn = grid_.bz;
+  parallel_blocks(std::size_t(byn) * std::size_t(bzn), [&](std::size_t jk) {
+    const std::size_t first = jk * std::size_t(bxn);  // block (0, j, k)
+    const int y0 = int(jk % std::size_t(byn)) * kB, z0 = int(jk / std::size_t(byn)) * kB;
+    const int y1 = std::min(ny, y0 + kB), z1 = std::min(nz, z0 + kB);
+    // Per block of the row: its observed voxels (in member_rows until the kind is known), and
+    // whether any / every voxel is observed, any observed one inside or outside. The settings
+    // and arrays are in locals: the byte stores could alias anything reached through captures.
     const bool all_obs = all_observed;
     const float min_w = min_weight;
-    int unobserved = 0;
-    unsigned obs_in = 0, obs_out = 0;
+    const Voxel* const voxels = vox;
+    std::uint8_t* const observed_out = member_rows.data() + 64 * first;
+    std::uint8_t* const inside_out = inside_rows.data() + 64 * first;
+    std::vector<std::uint8_t> touched_row(static_cast<std::size_t>(bxn));
+    for (int i = 0; i < bxn; ++i) touched_row[i] = is_touched(first + std::size_t(i));
+    std::vector<unsigned> any_obs(std::size_t(bxn), 0), every_obs(std::size_t(bxn), ~0u);
+    std::vector<unsigned> obs_in(std::size_t(bxn), 0), obs_out(std::size_t(bxn), 0);
     for (int z = z0; z < z1; ++z)
       for (int y = y0; y < y1; ++y) {
-        const Voxel* row = vox + vindex(0, y, z);
-        for (int x = x0; x < x1; ++x) {
-          const float t = row[x].tsdf, w = row[x].weight;
-          const unsigned obs = unsigned(t == t) & (unsigned(all_obs) | unsigned(w >= min_w));
-          const unsigned in = unsigned(t < 0.0f);
-          unobserved += int(obs ^ 1u);
-          obs_in |= obs & in;
-          obs_out |= obs & (in ^ 1u);
+        const int r = (y - y0) + kB * (z - z0);
+        const Voxel* row = voxels + vindex(0, y, z);
+        // The touched blocks' part of the slab's next row is requested while this one is read
+        // (the rows of a slab are contiguous only in runs of eight, which defeats the hardware
+        // prefetcher at every step to the next plane).
+        const bool next_plane = y + 1 == y1;
+        if (!next_plane || z + 1 < z1) {
+          const Voxel* next = row + (next_plane ? std::size_t(ny) - std::size_t(y1 - y0) + 1 : 1) * std::size_t(nx);
+          for (int i = 0; i < bxn; ++i)
+            if (touched_row[i]) {
+              __builtin_prefetch(next + kB * i);
+              __builtin_prefetch(next + kB * i + std::min(kB, nx - kB * i) - 1);
+            }
+        }
+        for (int i = 0; i < bxn; ++i) {
+          if (!touched_row[i]) continue;
+          unsigned mo, mi;
+          row_masks(row + kB * i, std::min(kB, nx - kB * i), all_obs, min_w, mo, mi);
+          observed_out[64 * i + r] = std::uint8_t(mo);
+          inside_out[64 * i + r] = std::uint8_t(mi);
+          any_obs[i] |= mo;
+          every_obs[i] &= mo | ~x_bits(i);
+          obs_in[i] |= mi;
+          obs_out[i] |= mo & ~mi;
         }
       }
-    B.has_inside = std::uint8_t(obs_in);
-    B.has_outside = std::uint8_t(obs_out);
-    if (is_free(b)) {
-      // Seen empty: what no frame integrated is outside, observed voxels keep their tsdf.
-      B.kind = BlockKind::free_observed;
-      if (unobserved > 0) B.has_outside = 1;
-    } else if (unobserved == 0) {
-      B.kind = BlockKind::observed;
-    } else if (unobserved == (x1 - x0) * (y1 - y0) * (z1 - z0)) {
-      B.kind = BlockKind::unobserved;
-      kinds[b] = 1;
-    } else {
-      B.kind = BlockKind::mixed;
-      kinds[b] = 2;
+    for (int i = 0; i < bxn; ++i) {
+      const std::size_t b = first + std::size_t(i);
+      VoxelBlock& B = blocks_[b];
+      const unsigned xb = x_bits(i);
+      std::uint8_t* members = member_rows.data() + 64 * b;
+      auto all_members = [&] {
+        for (int z = 0; z < z1 - z0; ++z) std::fill_n(members + kB * z, y1 - y0, std::uint8_t(xb));
+      };
+      if (!touched_row[i]) {
+        if (all_observed || is_free(b)) {
+          B.kind = BlockKind::outside_constant;
+          B.has_outside = 1;
+        } else {
+          B.kind = BlockKind::unobserved;
+          kinds[b] = 1;
+          all_members();
+        }
+        continue;
+      }
+      const bool unobserved = (every_obs[i] & 0xFFu) != 0xFFu;
+      B.has_inside = obs_in[i] != 0;
+      B.has_outside = obs_out[i] != 0;
+      if (is_free(b)) {
+        // Seen empty: what no frame integrated is outside, observed voxels keep their tsdf.
+        B.kind = BlockKind::free_observed;
+        if (unobserved) B.has_outside = 1;
+        std::fill_n(members, 64, std::uint8_t(0));
+      } else if (!unobserved) {
+        B.kind = BlockKind::observed;
+        std::fill_n(members, 64, std::uint8_t(0));
+      } else if (any_obs[i] == 0) {
+        B.kind = BlockKind::unobserved;
+        kinds[b] = 1;
+        all_members();
+      } else {
+        B.kind = BlockKind::mixed;
+        kinds[b] = 2;
+        for (int r = 0; r < 64; ++r) members[r] = std::uint8_t(~members[r] & xb);
+      }
     }
   });
   // ---- 2. Components of unobserved voxels.
-  unobserved_.build(grid_, std::move(kinds), [&](std::size_t b, bool* member) {
-    int x0, y0, z0, x1, y1, z1;
-    grid_.extents(b, x0, y0, z0, x1, y1, z1);
-    for (int z = z0; z < z1; ++z)
-      for (int y = y0; y < y1; ++y)
-        for (int x = x0; x < x1; ++x)
-          member[(x - x0) + kB * ((y - y0) + kB * (z - z0))] = !is_observed(vox[vindex(x, y, z)]);
-  });
+  unobserved_.build(grid_, std::move(kinds),
+                    [&](std::size_t b, std::uint8_t* rows) { std::copy_n(member_rows.data() + 64 * b, 64, rows); });
   // ---- 3. Votes, per block for its own nodes (parallel): each face between a member voxel and
-  // an observed voxel or the volume's boundary.
+  // a voxel that is not one votes inside when that voxel is observed with tsdf < 0, else
+  // outside; a face on the volume's boundary votes outside. Row masks give every face of a
+  // row at once: a neighbour outside the volume reads as a non-member voting outside.
   const std::uint32_t n_nodes = unobserved_.node_count();
   std::vector<std::int64_t> votes_in(n_nodes, 0), votes_out(n_nodes, 0);
   parallel_blocks(nb, [&](std::size_t b) {
@@ -309,67 +395,61 @@ FilledField::FilledField(const TsdfVolume& volume, float min_weight)
     if (kind == 0) return;
     int x0, y0, z0, x1, y1, z1;
     grid_.extents(b, x0, y0, z0, x1, y1, z1);
+    const int bi = x0 / kB, bj = y0 / kB, bk = z0 / kB;
+    const std::size_t sy = std::size_t(bxn), sz = std::size_t(bxn) * std::size_t(byn);
+    if (kind == 1) {
+      // Inside a region of all-unobserved blocks no face votes.
+      auto member_block = [&](bool in_grid, std::size_t c) { return in_grid && unobserved_.kind(c) == 1; };
+      if (member_block(bi > 0, b - 1) && member_block(bi + 1 < bxn, b + 1) && member_block(bj > 0, b - sy) &&
+          member_block(bj + 1 < byn, b + sy) && member_block(bk > 0, b - sz) && member_block(bk + 1 < bzn, b + sz))
+        return;
+    }
     const std::uint32_t base = unobserved_.node_begin(b);
-    auto vote = [&](std::uint32_t node, int qx, int qy, int qz) {
-      if (qx < 0 || qy < 0 || qz < 0 || qx >= nx || qy >= ny || qz >= nz) {
-        ++votes_out[node];
+    const bool one_node = unobserved_.node_end(b) - base == 1;
+    const std::uint16_t* labels = kind == 2 ? unobserved_.labels(b) : nullptr;
+    const int ex = x1 - x0, ey = y1 - y0, ez = z1 - z0;
+    // Row r of block c: members and inside voters; none outside the grid.
+    struct Row {
+      unsigned member, inside;
+    };
+    auto row_at = [&](bool in_grid, std::size_t c, int r) {
+      return in_grid ? Row{member_rows[64 * c + r], inside_rows[64 * c + r]} : Row{0u, 0u};
+    };
+    std::int64_t in_total = 0, out_total = 0;
+    auto count = [&](unsigned faces, unsigned inside, int r) {
+      const unsigned in = faces & inside, out = faces & ~inside;
+      if (one_node) {
+        in_total += popcount8(in);
+        out_total += popcount8(out);
         return;
       }
-      const std::size_t qb = block_of(qx, qy, qz);
-      if (unobserved_.node_of(qb, qx, qy, qz) >= 0) return;
-      // Observed (or seen empty); untouched blocks hold (1, 0) whatever their memory says.
-      bool inside = false;
-      if (is_touched(qb)) {
-        const Voxel& w = vox[vindex(qx, qy, qz)];
-        inside = w.tsdf < 0.0f && (!is_free(qb) || is_observed(w));
-      }
-      ++(inside ? votes_in : votes_out)[node];
+      const std::uint16_t* lab = labels + kB * r;
+      for (unsigned m = in; m; m &= m - 1) ++votes_in[base + lab[__builtin_ctz(m)]];
+      for (unsigned m = out; m; m &= m - 1) ++votes_out[base + lab[__builtin_ctz(m)]];
     };
-    if (kind == 1) {
-      // Only the block's surface voxels have neighbours outside the component; a face towards
-      // another all-unobserved block has none, a face on the volume's boundary votes outside.
-      const int lo[3] = {x0, y0, z0}, hi[3] = {x1, y1, z1};
-      const int bc[3] = {x0 / kB, y0 / kB, z0 / kB}, nbk[3] = {grid_.bx, grid_.by, grid_.bz};
-      for (int axis = 0; axis < 3; ++axis) {
-        const int u = axis == 0 ? 1 : 0, v = axis == 2 ? 1 : 2;
-        for (int side = 0; side < 2; ++side) {
-          int nc[3] = {bc[0], bc[1], bc[2]};
-          nc[axis] += side ? 1 : -1;
-          if (nc[axis] < 0 || nc[axis] >= nbk[axis]) {
-            votes_out[base] += std::int64_t(hi[u] - lo[u]) * (hi[v] - lo[v]);
-            continue;
-          }
-          if (unobserved_.kind(grid_.index(nc[0], nc[1], nc[2])) == 1) continue;
-          int q[3];
-          q[axis] = side ? hi[axis] : lo[axis] - 1;
-          for (q[v] = lo[v]; q[v] < hi[v]; ++q[v])
-            for (q[u] = lo[u]; q[u] < hi[u]; ++q[u]) vote(base, q[0], q[1], q[2]);
-        }
+    for (int lz = 0; lz < ez; ++lz)
+      for (int ly = 0; ly < ey; ++ly) {
+        const int r = ly + kB * lz;
+        const unsigned m = member_rows[64 * b + r];
+        if (!m) continue;
+        // Along x: the row with its neighbours' end voxels, bit p for voxel x0 + p - 1.
+        const Row left = row_at(bi > 0, b - 1, r), right = row_at(x1 < nx, b + 1, r);
+        const unsigned em = (m << 1) | ((left.member >> 7) & 1u) | ((right.member & 1u) << (ex + 1));
+        const unsigned ei = (unsigned(inside_rows[64 * b + r]) << 1) | ((left.inside >> 7) & 1u) |
+                            ((right.inside & 1u) << (ex + 1));
+        count(m & ~em, ei, r);
+        count(m & ~(em >> 2), ei >> 2, r);
+        // Along y and z: whole neighbouring rows, in this block or the next one.
+        const Row rows[4] = {
+            ly > 0 ? row_at(true, b, r - 1) : row_at(bj > 0, b - sy, r + kB - 1),
+            ly + 1 < ey ? row_at(true, b, r + 1) : row_at(y1 < ny, b + sy, r - ly),
+            lz > 0 ? row_at(true, b, r - kB) : row_at(bk > 0, b - sz, r + kB * (kB - 1)),
+            lz + 1 < ez ? row_at(true, b, r + kB) : row_at(z1 < nz, b + sz, r - kB * lz),
+        };
+        for (const Row& q : rows) count(m & ~q.member, q.inside, r);
       }
-      return;
-    }
-    // Mixed block (touched): neighbours inside the block are resolved from its own labels.
-    const std::uint16_t* labels = unobserved_.labels(b);
-    const int lo[3] = {x0, y0, z0}, hi[3] = {x1, y1, z1};
-    for (int z = z0; z < z1; ++z)
-      for (int y = y0; y < y1; ++y)
-        for (int x = x0; x < x1; ++x) {
-          const int li = (x - x0) + kB * ((y - y0) + kB * (z - z0));
-          const std::uint16_t l = labels[li];
-          if (l == kNoLabel) continue;
-          for (int axis = 0; axis < 3; ++axis)
-            for (int side = -1; side <= 1; side += 2) {
-              int q[3] = {x, y, z};
-              q[axis] += side;
-              if (q[axis] >= lo[axis] && q[axis] < hi[axis]) {
-                const int step = axis == 0 ? 1 : (axis == 1 ? kB : kB * kB);
-                if (labels[li + side * step] != kNoLabel) continue;
-                ++(vox[vindex(q[0], q[1], q[2])].tsdf < 0.0f ? votes_in : votes_out)[base + l];
-              } else {
-                vote(base + l, q[0], q[1], q[2]);
-              }
-            }
-        }
+    votes_in[base] += in_total;
+    votes_out[base] += out_total;
   });
   // ---- 4. Each component's sign from its summed votes (ties: outside).
   std::vector<std::int64_t> sum_in(n_nodes, 0), sum_out(n_nodes, 0);
@@ -394,45 +474,57 @@ FilledField::FilledField(const TsdfVolume& volume, float min_weight)
   std::vector<std::uint8_t> out_kinds(nb, 0);
   for (std::size_t b = 0; b < nb; ++b)
     out_kinds[b] = !blocks_[b].has_outside ? 0 : (!blocks_[b].has_inside ? 1 : 2);
-  outside_.build(grid_, std::move(out_kinds), [&](std::size_t b, bool* member) {
+  SparseComponents outside;
+  outside.build(grid_, std::move(out_kinds), [&](std::size_t b, std::uint8_t* rows) {
+    // Outside: neither observed with tsdf < 0 nor a member of an inside unobserved component.
     int x0, y0, z0, x1, y1, z1;
     grid_.extents(b, x0, y0, z0, x1, y1, z1);
-    float vals[512];
-    std::uint8_t un[512];
-    gather(x0, y0, z0, kB, kB, kB, vals, un, false);
-    for (int i = 0; i < 512; ++i) member[i] = !(vals[i] < 0.0f);
+    const unsigned xb = x_bits(x0 / kB);
+    const std::uint32_t base = unobserved_.node_begin(b);
+    const bool labelled = unobserved_.kind(b) == 2;
+    for (int lz = 0; lz < z1 - z0; ++lz)
+      for (int ly = 0; ly < y1 - y0; ++ly) {
+        const int r = ly + kB * lz;
+        unsigned inside = inside_rows[64 * b + r];
+        for (unsigned m = member_rows[64 * b + r]; m; m &= m - 1) {
+          const int x = __builtin_ctz(m);
+          if (node_value_[base + (labelled ? unobserved_.labels(b)[x + kB * r] : 0u)] < 0.0f) inside |= 1u << x;
+        }
+        rows[r] = std::uint8_t(xb & ~inside);
+      }
   });
-  const std::uint32_t n_out = outside_.node_count();
+  const std::uint32_t n_out = outside.node_count();
   std::vector<std::uint8_t> exterior(n_out, 0);
   parallel_blocks(nb, [&](std::size_t b) {
-    const std::uint8_t kind = outside_.kind(b);
+    const std::uint8_t kind = outside.kind(b);
     if (kind == 0) return;
     int x0, y0, z0, x1, y1, z1;
     grid_.extents(b, x0, y0, z0, x1, y1, z1);
     if (kind == 1) {
-      exterior[outside_.node_begin(b)] = x0 == 0 || y0 == 0 || z0 == 0 || x1 == nx || y1 == ny || z1 == nz;
+      exterior[outside.node_begin(b)] = x0 == 0 || y0 == 0 || z0 == 0 || x1 == nx || y1 == ny || z1 == nz;
       return;
     }
+    if (!(x0 == 0 || y0 == 0 || z0 == 0 || x1 == nx || y1 == ny || z1 == nz)) return;
     for (int z = z0; z < z1; ++z)
       for (int y = y0; y < y1; ++y)
         for (int x = x0; x < x1; ++x) {
           if (!(x == 0 || y == 0 || z == 0 || x == nx - 1 || y == ny - 1 || z == nz - 1)) continue;
-          const std::int64_t node = outside_.node_of(b, x, y, z);
+          const std::int64_t node = outside.node_of(b, x, y, z);
           if (node >= 0) exterior[std::size_t(node)] = 1;
         }
   });
-  for (std::uint32_t n = 0; n < n_out; ++n) exterior[outside_.root(n)] |= exterior[n];
-  void_node_.resize(n_out);
+  for (std::uint32_t n = 0; n < n_out; ++n) exterior[outside.root(n)] |= exterior[n];
+  std::vector<std::uint8_t> void_node(n_out);
   for (std::uint32_t n = 0; n < n_out; ++n) {
-    void_node_[n] = !exterior[outside_.root(n)];
-    if (outside_.root(n) == n && void_node_[n]) ++voids_filled_;
+    void_node[n] = !exterior[outside.root(n)];
+    if (outside.root(n) == n && void_node[n]) ++voids_filled_;
   }
   for (std::size_t b = 0; b < nb; ++b) {
     VoxelBlock& B = blocks_[b];
-    if (outside_.kind(b) != 0) {
+    if (outside.kind(b) != 0) {
       bool any_void = false, any_open = false;
-      for (std::uint32_t n = outside_.node_begin(b); n < outside_.node_end(b); ++n)
-        (void_node_[n] ? any_void : any_open) = true;
+      for (std::uint32_t n = outside.node_begin(b); n < outside.node_end(b); ++n)
+        (void_node[n] ? any_void : any_open) = true;
       B.has_void = any_void;
       if (any_void) B.has_inside = 1;
       B.has_outside = any_open;
@@ -440,10 +532,44 @@ FilledField::FilledField(const TsdfVolume& volume, float min_weight)
     any_inside_ = any_inside_ || B.has_inside;
     any_outside_ = any_outside_ || B.has_outside;
   }
+  // Row masks of the void voxels of the blocks that have some: what the gather fills.
+  void_offset_.assign(nb, 0);
+  std::size_t n_void_blocks = 0;
+  for (std::size_t b = 0; b < nb; ++b)
+    if (blocks_[b].has_void) void_offset_[b] = std::uint32_t(64 * n_void_blocks++);
+  void_rows_.assign(64 * n_void_blocks, 0);
+  parallel_blocks(nb, [&](std::size_t b) {
+    if (!blocks_[b].has_void) return;
+    int x0, y0, z0, x1, y1, z1;
+    grid_.extents(b, x0, y0, z0, x1, y1, z1);
+    std::uint8_t* rows = void_rows_.data() + void_offset_[b];
+    for (int z = z0; z < z1; ++z)
+      for (int y = y0; y < y1; ++y) {
+        unsigned m = 0;
+        for (int x = x0; x < x1; ++x) {
+          const std::int64_t node = outside.node_of(b, x, y, z);
+          m |= unsigned(node >= 0 && void_node[std::size_t(node)]) << (x - x0);
+        }
+        rows[(y - y0) + kB * (z - z0)] = std::uint8_t(m);
+      }
+  });
 }
 
-void FilledField::gather(int x0, int y0, int z0, int sx, int sy, int sz, float* value, std::uint8_t* unobserved,
-                         bool fill_voids, int row_stride, int plane_stride) const {
+void FilledField::prefetch_box(int x0, int y0, int z0, int sx, int sy, int sz) const {
+  const int lo[3] = {std::max(x0, 0), std::max(y0, 0), std::max(z0, 0)};
+  const int hi[3] = {std::min(x0 + sx, grid_.nx), std::min(y0 + sy, grid_.ny), std::min(z0 + sz, grid_.nz)};
+  if (lo[0] >= hi[0]) return;
+  const Voxel* vox = volume_.data();
+  for (int z = lo[2]; z < hi[2]; ++z)
+    for (int y = lo[1]; y < hi[1]; ++y) {
+      const Voxel* row = vox + std::size_t(grid_.nx) * (std::size_t(y) + std::size_t(grid_.ny) * z);
+      __builtin_prefetch(row + lo[0]);
+      __builtin_prefetch(row + hi[0] - 1);
+    }
+}
+
+void FilledField::gather_box(int x0, int y0, int z0, int sx, int sy, int sz, float* value, std::uint8_t* unobserved,
+                             int row_stride, int plane_stride) const {
   if (row_stride <= 0) row_stride = sx;
   if (plane_stride <= 0) plane_stride = row_stride * sy;
   const int lo[3] = {std::max(x0, 0), std::max(y0, 0), std::max(z0, 0)};
@@ -538,17 +664,12 @@ void FilledField::gather(int x0, int y0, int z0, int sx, int sy, int sz, float* 
             break;
           }
         }
-        if (fill_voids && B.has_void) {
-          const bool whole = outside_.kind(b) == 1;
-          const std::uint16_t* labels = whole ? nullptr : outside_.labels(b);
-          const std::uint32_t base = outside_.node_begin(b);
+        if (B.has_void) {
+          const std::uint8_t* void_rows = void_rows_.data() + void_offset_[b];
+          const unsigned row_bits = (1u << w) - 1u;
           rows([&](float* dv, std::uint8_t*, const Voxel*, int y, int z) {
-            const std::uint16_t* lab = whole ? nullptr : labels + kB * ((y & 7) + kB * (z & 7));
-            for (int i = 0; i < w; ++i) {
-              if (dv[i] < 0.0f) continue;
-              const std::uint32_t node = base + (whole ? 0u : lab[(ax + i) & 7]);
-              if (void_node_[node]) dv[i] = -1.0f;
-            }
+            for (unsigned m = (unsigned(void_rows[(y & 7) + kB * (z & 7)]) >> (ax & 7)) & row_bits; m; m &= m - 1)
+              dv[__builtin_ctz(m)] = -1.0f;
           });
         }
       }

@@ -28,8 +28,8 @@ struct BlockGrid {
 /// Nodes are numbered in block order; root(n) is the smallest node of n's component.
 class SparseComponents {
  public:
-  /// `kinds` has one entry per block; `mask(b, member)` fills member[lx + 8 (ly + 8 lz)] for
-  /// every kind-2 block b (called in parallel).
+  /// `kinds` has one entry per block; `mask(b, rows)` sets bit lx of rows[ly + 8 lz] for the
+  /// members of every kind-2 block b, within its extents (called in parallel).
   template <class Mask>
   void build(const BlockGrid& grid, std::vector<std::uint8_t> kinds, const Mask& mask);
 
@@ -97,9 +97,9 @@ class FilledField {
   /// `row_stride` and `plane_stride` (in samples, 0 = sx and sx * sy) place sample (i, j, k)
   /// of the box at value[i + row_stride j + plane_stride k].
   void gather_box(int x0, int y0, int z0, int sx, int sy, int sz, float* value, std::uint8_t* unobserved,
-                  int row_stride = 0, int plane_stride = 0) const {
-    gather(x0, y0, z0, sx, sy, sz, value, unobserved, true, row_stride, plane_stride);
-  }
+                  int row_stride = 0, int plane_stride = 0) const;
+  /// Asks the cache for the voxels that gather_box over the same box will read (a hint only).
+  void prefetch_box(int x0, int y0, int z0, int sx, int sy, int sz) const;
 
   bool any_inside() const { return any_inside_; }
   bool any_outside() const { return any_outside_; }
@@ -116,13 +116,12 @@ class FilledField {
   std::vector<VoxelBlock> blocks_;
   SparseComponents unobserved_;  ///< components of unobserved voxels
   std::vector<float> node_value_;  ///< -1 (inside) or +1 per unobserved node
-  SparseComponents outside_;     ///< components of outside voxels of the policy-filled field
-  std::vector<std::uint8_t> void_node_;  ///< per outside node: part of an enclosed void
+  /// Per block with has_void: offset into void_rows_ of its row masks (row ly + 8 lz, bit lx)
+  /// of the outside voxels that lie in an enclosed void.
+  std::vector<std::uint32_t> void_offset_;
+  std::vector<std::uint8_t> void_rows_;
   bool any_inside_ = false, any_outside_ = false;
   std::size_t components_ = 0, components_inside_ = 0, voids_filled_ = 0;
-
-  void gather(int x0, int y0, int z0, int sx, int sy, int sz, float* value, std::uint8_t* unobserved,
-              bool fill_voids, int row_stride = 0, int plane_stride = 0) const;
 };
 
 /// Clamp of an observed tsdf to [-1, 1] (infinities included).

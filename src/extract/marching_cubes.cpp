@@ -35,21 +35,23 @@
 // CUDA extractor (backend/cuda/cuda_extract.cu), which runs the same passes with a CUDA block
 // per cell block and gives the same mesh.
 //
-// Passes, a count / scan / emit: (1) the policy labels unobserved space, fills
-// enclosed voids and flags, per 8^3 voxel block, whether the filled field has inside and
-// outside values; only 8^3 blocks of cells whose corners can differ in sign are visited, the
-// rest is skipped without reading a voxel. (2) Count, per active block in parallel: gather the
-// block's 9^3 corner samples, find the cells with surface from per-row inside bit masks (four
-// row masks decide a row of 8 cells), classify only those (configuration, face decisions over
-// the table's list of ambiguous faces, case), and count vertices and triangles; the block keeps the first vertex of each cell on its low faces,
-// which is all that cells of other blocks refer to. (3) Scan: exclusive prefix sums over the
-// active blocks in block order give each block's first vertex and triangle. (4) Emit, per
-// active block in parallel: gather again (11^3 with the gradient layer when normals are
-// wanted, else 9^3) and write vertices and triangles straight
-// into the mesh; a vertex owned by a cell of a following block is found from that block's first
-// vertex and low-face table. Output order is block order, then cell order, then table order:
-// the same bytes for any number of threads. (5) Small components are dropped (components.cpp)
-// and the statistics are summed in triangle order.
+// Passes: (1) the policy labels unobserved space, fills enclosed voids and flags, per 8^3
+// voxel block, whether the filled field has inside and outside values; only 8^3 blocks of
+// cells whose corners can differ in sign are visited, the rest is skipped without reading a
+// voxel. (2) Cells, per chunk of consecutive active blocks in parallel, one block at a time:
+// gather the block's samples once (11^3 with the gradient layer when normals are wanted, else
+// the 9^3 corners), find the cells with surface from per-row inside bit masks (four row masks
+// decide a row of 8 cells), classify only those (configuration, face decisions over the
+// table's list of ambiguous faces, case), then emit their vertices and triangles into the
+// chunk's arrays with block-local vertex indices; a vertex owned by a cell of a following
+// block is written as a reference to that block's low-face table, which is all that cells of
+// other blocks refer to. (3) Scan: exclusive prefix sums over the active blocks in block order
+// give each block's first vertex and triangle. (4) Copy, per chunk in parallel: the chunks'
+// arrays go to their place in the mesh, triangle indices offset by the block's first vertex and
+// references into following blocks resolved through their low-face tables. Output order is
+// block order, then cell order, then table order: the same bytes for any number of threads.
+// (5) Small components are dropped (components.cpp) and the statistics are summed in triangle
+// order.
 #include <oneapi/tbb/blocked_range.h>
 #include <oneapi/tbb/parallel_for.h>
 
@@ -80,15 +82,31 @@ inline int face_cell_index(int lx, int ly, int lz) {
   return kCB * kCB + kCB * (kCB - 1) + (ly - 1) + (kCB - 1) * (lz - 1);
 }
 
-/// What the count pass keeps per active block.
+/// What the cell pass keeps per active block for the scan and the copy.
 struct BlockCount {
   std::uint32_t vertices = 0, triangles = 0;
   std::size_t ambiguous = 0;
   std::uint16_t face_vertex[kFaceCells];  // first block-local vertex of each low-face cell
   std::uint8_t face_mask[kFaceCells];     // its owned crossed edges (bit = axis)
-  /// Cells with surface, in cell order: cell index | mc::pack_info(configuration, face bits) << 9.
-  std::vector<std::uint32_t> surface_cells;
 };
+
+/// Active blocks per chunk: the unit of parallel work and of the intermediate arrays.
+constexpr std::size_t kChunkBlocks = 8;
+
+/// The surface of a chunk of consecutive active blocks, block after block, before the scan:
+/// triangle corners are block-local vertex indices or foreign references (encode_foreign).
+struct ChunkSurface {
+  std::vector<float> pos, nrm;
+  std::vector<std::uint8_t> flags;
+  std::vector<std::uint32_t> tris;
+};
+
+/// A triangle corner on the vertex owned on `axis` by low-face cell `fc` of the block
+/// `step` (bit k: +1 along axis k) after this one. Block-local indices stay below 2^16.
+constexpr std::uint32_t kForeign = 0x80000000u;
+inline std::uint32_t encode_foreign(unsigned step, int fc, int axis) {
+  return kForeign | (step << 10) | (std::uint32_t(fc) << 2) | std::uint32_t(axis);
+}
 
 /// Gathered samples and the per-cell tables of one block.
 struct BlockScratch {
@@ -96,21 +114,44 @@ struct BlockScratch {
   std::uint8_t unobs[kGS];
   std::uint16_t cell_vertex[kCells];  // first block-local vertex of each cell
   std::uint8_t cell_mask[kCells];     // owned crossed edges
+  /// Cells with surface, in cell order: cell index | mc::pack_info(configuration, face bits) << 9.
+  std::uint32_t surface_cells[kCells];
 };
 
-/// Count pass for one block: classifies its cells and counts vertices (owned edges, then
-/// centres) and triangles in cell order.
-void count_block(const ExtractPlan& plan, std::size_t rank, BlockCount& c, BlockScratch& s) {
-  gather_block_samples(plan, rank, false, s.val, s.unobs);
+/// The vertex a triangle of a block refers to on `axis` of the cell at block-local o: its
+/// block-local index from the per-cell table, or a foreign reference into a following block.
+struct LocalResolve {
+  const BlockScratch& s;
+  std::uint32_t operator()(const int o_in[3], int a) const {
+    if (o_in[0] < kCB && o_in[1] < kCB && o_in[2] < kCB) {
+      const int oc = o_in[0] + kCB * (o_in[1] + kCB * o_in[2]);
+      return s.cell_vertex[oc] + mc::owned_slot(s.cell_mask[oc], a);
+    }
+    int o[3] = {o_in[0], o_in[1], o_in[2]};
+    unsigned step = 0;
+    for (int k = 0; k < 3; ++k)
+      if (o[k] >= kCB) {
+        o[k] -= kCB;
+        step |= 1u << k;
+      }
+    return encode_foreign(step, face_cell_index(o[0], o[1], o[2]), a);
+  }
+};
+
+/// Cell pass for active block `rank`: classifies its cells and appends their vertices (owned
+/// edges, then centres) and triangles, in cell order, to the chunk's arrays.
+void block_cells(const ExtractPlan& plan, std::size_t rank, bool normals, BlockCount& c, ChunkSurface& out,
+                 BlockScratch& s) {
+  gather_block_samples(plan, rank, normals, s.val, s.unobs);
   int ncell[3];
   plan.cell_extent(rank, ncell);
   const mc::Tables& T = *plan.tables;
   std::uint32_t nv = 0, nt = 0;
   std::size_t ambiguous = 0;
+  int nsurf = 0;
   float v[8];
   std::fill(s.cell_vertex, s.cell_vertex + kCells, std::uint16_t(0));
   std::fill(s.cell_mask, s.cell_mask + kCells, std::uint8_t(0));
-  c.surface_cells.clear();
   // Inside bits of the corner samples, one 9-bit row mask per (y, z) sample row: a cell has
   // surface iff its eight corners are neither all outside nor all inside, which four row masks
   // decide for a whole row of cells at once.
@@ -152,90 +193,60 @@ void count_block(const ExtractPlan& plan, std::size_t rank, BlockCount& c, Block
         nv += std::uint32_t(cc.vertices);
         nt += std::uint32_t(cc.triangles);
         ambiguous += std::size_t(cc.ambiguous_low);
-        c.surface_cells.push_back(std::uint32_t(ci) | (std::uint32_t(mc::pack_info(cc.config, cc.bits)) << 9));
+        s.surface_cells[nsurf++] = std::uint32_t(ci) | (std::uint32_t(mc::pack_info(cc.config, cc.bits)) << 9);
       }
     }
   c.vertices = nv;
   c.triangles = nt;
   c.ambiguous = ambiguous;
-  for (int lz = 0; lz < kCB; ++lz)
-    for (int ly = 0; ly < kCB; ++ly)
-      for (int lx = 0; lx < kCB; ++lx) {
-        if (lx && ly && lz) continue;
-        const int fc = face_cell_index(lx, ly, lz);
-        const int ci = lx + kCB * (ly + kCB * lz);
-        c.face_vertex[fc] = s.cell_vertex[ci];
-        c.face_mask[fc] = s.cell_mask[ci];
-      }
-}
-
-struct Output {
-  mc::MeshOut mesh;
-  const std::vector<BlockCount>& counts;
-  const std::vector<std::uint64_t>& vbase;
-  const std::vector<std::uint64_t>& tbase;
-};
-
-/// The vertex a triangle of block `rank` refers to on `axis` of the cell at block-local o:
-/// in this block from the per-cell table, in a following block from its low-face table.
-struct CpuResolve {
-  const ExtractPlan& plan;
-  const Output& out;
-  const BlockScratch& s;
-  std::size_t rank;
-  std::uint32_t vb;
-  std::uint32_t operator()(const int o_in[3], int a) const {
-    if (o_in[0] < kCB && o_in[1] < kCB && o_in[2] < kCB) {
-      const int oc = o_in[0] + kCB * (o_in[1] + kCB * o_in[2]);
-      return vb + s.cell_vertex[oc] + mc::owned_slot(s.cell_mask[oc], a);
-    }
-    int o[3] = {o_in[0], o_in[1], o_in[2]};
-    int nb[3];
-    for (int k = 0; k < 3; ++k) {
-      nb[k] = plan.coords[3 * rank + k];
-      if (o[k] >= kCB) {
-        o[k] -= kCB;
-        ++nb[k];
-      }
-    }
-    std::int32_t r = -1;
-    if (nb[0] < plan.ncb[0] && nb[1] < plan.ncb[1] && nb[2] < plan.ncb[2])
-      r = plan.active_rank[std::size_t(nb[0]) + std::size_t(plan.ncb[0]) * (nb[1] + std::size_t(plan.ncb[1]) * nb[2])];
-    const int fc = face_cell_index(o[0], o[1], o[2]);
-    if (r < 0 || !((out.counts[r].face_mask[fc] >> a) & 1u)) return 0xFFFFFFFFu;
-    return std::uint32_t(out.vbase[r]) + out.counts[r].face_vertex[fc] + mc::owned_slot(out.counts[r].face_mask[fc], a);
-  }
-};
-
-/// Emit pass for active block `rank`: writes its vertices and triangles into the mesh.
-void emit_block(const ExtractPlan& plan, const Output& out, std::size_t rank, bool normals, BlockScratch& s) {
-  const BlockCount& bc = out.counts[rank];
-  const mc::Tables& T = *plan.tables;
-  gather_block_samples(plan, rank, normals, s.val, s.unobs);
-  // Per-cell vertex offsets and owned-edge masks, rebuilt from the surface cells.
-  std::fill(s.cell_vertex, s.cell_vertex + kCells, std::uint16_t(0));
-  std::fill(s.cell_mask, s.cell_mask + kCells, std::uint8_t(0));
-  std::uint32_t nv = 0;
-  for (std::uint32_t packed : bc.surface_cells) {
-    const int ci = int(packed & 511u);
-    const mc::CellClass cc = mc::class_from_info(T, std::uint16_t(packed >> 9));
-    s.cell_vertex[ci] = std::uint16_t(nv);
-    s.cell_mask[ci] = std::uint8_t(cc.mask);
-    nv += std::uint32_t(cc.vertices);
-  }
-  const std::uint32_t vb = std::uint32_t(out.vbase[rank]);
+  // Low-face tables, in face_cell_index order: the lz = 0 face, then the ly = 0 and lx = 0 ones.
+  int fc = 0;
+  auto keep = [&](int ci) {
+    c.face_vertex[fc] = s.cell_vertex[ci];
+    c.face_mask[fc++] = s.cell_mask[ci];
+  };
+  for (int ci = 0; ci < kCB * kCB; ++ci) keep(ci);
+  for (int lz = 1; lz < kCB; ++lz)
+    for (int lx = 0; lx < kCB; ++lx) keep(lx + kCB * kCB * lz);
+  for (int lz = 1; lz < kCB; ++lz)
+    for (int ly = 1; ly < kCB; ++ly) keep(kCB * (ly + kCB * lz));
+  if (nsurf == 0) return;
+  const std::size_t v0 = out.flags.size(), t0 = out.tris.size() / 3;
+  out.pos.resize(3 * (v0 + nv));
+  if (normals) out.nrm.resize(3 * (v0 + nv));
+  out.flags.resize(v0 + nv);
+  out.tris.resize(3 * (t0 + nt));
+  const mc::MeshOut mo{out.pos.data() + 3 * v0, normals ? out.nrm.data() + 3 * v0 : nullptr, out.flags.data() + v0,
+                       out.tris.data() + 3 * t0};
   const mc::BlockFrame frame = plan.frame(rank, s.val, s.unobs, normals);
-  const CpuResolve resolve{plan, out, s, rank, vb};
-  std::uint64_t t_next = out.tbase[rank];
-  for (std::uint32_t packed : bc.surface_cells) {
-    const int ci = int(packed & 511u);
-    const mc::CellClass cc = mc::class_from_info(T, std::uint16_t(packed >> 9));
-    if (!mc::emit_cell(T, frame, ci & 7, (ci >> 3) & 7, ci >> 6, cc, vb + s.cell_vertex[ci], t_next, out.mesh, resolve))
-      throw Error(ErrorKind::internal, "extract: a triangle refers to a vertex no cell created (bug)");
+  const LocalResolve resolve{s};
+  std::uint64_t t_next = 0;
+  for (int i = 0; i < nsurf; ++i) {
+    const int ci = int(s.surface_cells[i] & 511u);
+    const mc::CellClass cc = mc::class_from_info(T, std::uint16_t(s.surface_cells[i] >> 9));
+    // A foreign reference is never UINT32_MAX, so emit_cell cannot fail here; references are
+    // checked when the copy resolves them.
+    mc::emit_cell(T, frame, ci & 7, (ci >> 3) & 7, ci >> 6, cc, s.cell_vertex[ci], t_next, mo, resolve);
     t_next += std::uint64_t(cc.triangles);
   }
-  if (vb + nv != out.vbase[rank + 1] || t_next != out.tbase[rank + 1])
-    throw Error(ErrorKind::internal, "extract: the emit pass disagrees with the count pass (bug)");
+}
+
+/// The final index of a chunk triangle corner `idx` of active block `rank` (first vertex `vb`):
+/// a foreign reference is looked up in the low-face table of the block it names.
+std::uint32_t resolve_corner(const ExtractPlan& plan, const std::vector<BlockCount>& counts,
+                             const std::vector<std::uint64_t>& vbase, std::size_t rank, std::uint32_t vb,
+                             std::uint32_t idx) {
+  if (!(idx & kForeign)) return vb + idx;
+  const int a = int(idx & 3u), fc = int((idx >> 2) & 255u);
+  const unsigned step = (idx >> 10) & 7u;
+  int nb[3];
+  for (int k = 0; k < 3; ++k) nb[k] = plan.coords[3 * rank + k] + int((step >> k) & 1u);
+  std::int32_t r = -1;
+  if (nb[0] < plan.ncb[0] && nb[1] < plan.ncb[1] && nb[2] < plan.ncb[2])
+    r = plan.active_rank[std::size_t(nb[0]) + std::size_t(plan.ncb[0]) * (nb[1] + std::size_t(plan.ncb[1]) * nb[2])];
+  if (r < 0 || !((counts[r].face_mask[fc] >> a) & 1u))
+    throw Error(ErrorKind::internal, "extract: a triangle refers to a vertex no cell created (bug)");
+  return std::uint32_t(vbase[r]) + counts[r].face_vertex[fc] + mc::owned_slot(counts[r].face_mask[fc], a);
 }
 
 }  // namespace
@@ -247,11 +258,19 @@ ExtractResult extract_surface_cpu(const TsdfVolume& volume, const ExtractParams&
 
 RawSurface extract_cells_cpu(const ExtractPlan& plan, const ExtractParams& params) {
   const std::size_t nact = plan.active_count();
-  // Count.
+  const std::size_t nchunks = (nact + kChunkBlocks - 1) / kChunkBlocks;
+  const bool normals = params.compute_normals;
+  // Cells.
   std::vector<BlockCount> counts(nact);
-  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, nact, 1), [&](const tbb::blocked_range<std::size_t>& r) {
+  std::vector<ChunkSurface> chunks(nchunks);
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, nchunks, 1), [&](const tbb::blocked_range<std::size_t>& r) {
     BlockScratch s;
-    for (std::size_t i = r.begin(); i != r.end(); ++i) count_block(plan, i, counts[i], s);
+    for (std::size_t c = r.begin(); c != r.end(); ++c)
+      for (std::size_t i = c * kChunkBlocks; i < std::min(nact, (c + 1) * kChunkBlocks); ++i) {
+        // The voxels of the block after next load while this one is gathered and emitted.
+        if (i + 2 < nact) prefetch_block_samples(plan, i + 2, normals);
+        block_cells(plan, i, normals, counts[i], chunks[c], s);
+      }
   });
   // Scan.
   std::vector<std::uint64_t> vbase(nact + 1, 0), tbase(nact + 1, 0);
@@ -265,20 +284,29 @@ RawSurface extract_cells_cpu(const ExtractPlan& plan, const ExtractParams& param
       tbase.back() >= std::numeric_limits<std::uint32_t>::max())
     throw Error(ErrorKind::limit_exceeded,
                 "extract: the surface has more than 2^32 vertices or triangles; use a larger voxel size");
-  // Emit.
+  // Copy.
   Mesh& mesh = raw.mesh;
   resize_fresh(mesh.positions, vbase.back());
-  if (params.compute_normals) resize_fresh(mesh.normals, vbase.back());
+  if (normals) resize_fresh(mesh.normals, vbase.back());
   resize_fresh(mesh.triangles, tbase.back());
   resize_fresh(raw.flags, vbase.back());
   static_assert(sizeof(Vec3f) == 3 * sizeof(float) && sizeof(mesh.triangles[0]) == 3 * sizeof(std::uint32_t));
-  const mc::MeshOut mo{reinterpret_cast<float*>(mesh.positions.data()),
-                       params.compute_normals ? reinterpret_cast<float*>(mesh.normals.data()) : nullptr,
-                       raw.flags.data(), mesh.triangles.empty() ? nullptr : mesh.triangles[0].data()};
-  const Output out{mo, counts, vbase, tbase};
-  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, nact, 1), [&](const tbb::blocked_range<std::size_t>& r) {
-    BlockScratch s;
-    for (std::size_t i = r.begin(); i != r.end(); ++i) emit_block(plan, out, i, params.compute_normals, s);
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, nchunks, 1), [&](const tbb::blocked_range<std::size_t>& r) {
+    for (std::size_t c = r.begin(); c != r.end(); ++c) {
+      const ChunkSurface& ch = chunks[c];
+      const std::size_t first = c * kChunkBlocks;
+      const std::size_t cv = vbase[first], ct = tbase[first];
+      const std::size_t nv = ch.flags.size();
+      std::copy(ch.pos.begin(), ch.pos.end(), reinterpret_cast<float*>(mesh.positions.data() + cv));
+      if (normals) std::copy(ch.nrm.begin(), ch.nrm.end(), reinterpret_cast<float*>(mesh.normals.data() + cv));
+      std::copy(ch.flags.begin(), ch.flags.begin() + std::ptrdiff_t(nv), raw.flags.begin() + std::ptrdiff_t(cv));
+      std::uint32_t* tris = mesh.triangles.empty() ? nullptr : mesh.triangles[ct].data();
+      for (std::size_t i = first; i < std::min(nact, first + kChunkBlocks); ++i) {
+        const std::uint32_t vb = std::uint32_t(vbase[i]);
+        const std::size_t b = 3 * (tbase[i] - ct), e = 3 * (tbase[i + 1] - ct);
+        for (std::size_t k = b; k < e; ++k) tris[k] = resolve_corner(plan, counts, vbase, i, vb, ch.tris[k]);
+      }
+    }
   });
   return raw;
 }
