@@ -630,7 +630,10 @@ def main():
             "machine": machine_info(), "packages": pkg_versions(), "load_start": loadavg(), "build": a.build}
     meta["commit"] = subprocess.run(["git", "-C", REPO, "rev-parse", "--short", "HEAD"], capture_output=True,
                                     text=True).stdout.strip()
-    meta["dirty"] = bool(subprocess.run(["git", "-C", REPO, "status", "--porcelain", "--untracked-files=no"],
+    # Uncommitted changes to anything but this benchmark's own outputs (run.sh records the
+    # regression-guard reference before this script starts).
+    meta["dirty"] = bool(subprocess.run(["git", "-C", REPO, "status", "--porcelain", "--untracked-files=no", "--",
+                                         ".", ":!bench/cpu/RESULTS.md", ":!bench/cpu/perf_reference.json"],
                                         capture_output=True, text=True).stdout.strip())
     p = subprocess.run([PY, "-c", "from vtkmodules.vtkCommonCore import vtkSMPTools as s;"
                         "print(s.GetBackend(), s.GetEstimatedNumberOfThreads())"], capture_output=True, text=True)
