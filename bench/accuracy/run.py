@@ -16,8 +16,8 @@ one row per lever (each option of `reconstruct` switched against the default).
 
 Writes OUT/results.json and OUT/RESULTS.md (the section for BENCHMARKS.md). --quick runs the
 three objects at the defaults plus Open3D only, with fewer comparison samples (for checking).
-Needs python3-open3d and python3-numpy (Debian); without Open3D the Open3D rows are marked
-"not run".
+Installs python3-open3d and python3-numpy (Debian's, apt-get) when they are missing; without
+them (no root) the Open3D rows are marked "not run".
 """
 import argparse
 import datetime
@@ -170,6 +170,26 @@ def meets(s):
             and s["completeness2"] >= TARGETS["completeness2"])
 
 
+PEER_PACKAGES = ["python3-open3d", "python3-numpy"]  # Debian's; the Open3D rows need them
+
+
+def ensure_peer_packages():
+    """Installs Debian's Open3D and NumPy when this Python cannot import them (as
+    bench/cpu/run.sh does; apt-get, root or sudo). Without them the Open3D rows say why."""
+    probe = subprocess.run([sys.executable, "-c", "import numpy, open3d"], capture_output=True, text=True)
+    if probe.returncode == 0 or not shutil.which("apt-get"):
+        return
+    sudo = [] if os.geteuid() == 0 else (["sudo"] if shutil.which("sudo") else None)
+    if sudo is None:
+        print(f"run.py: {' '.join(PEER_PACKAGES)} missing and no root to install them; Open3D rows will say so",
+              flush=True)
+        return
+    print(f"run.py: installing {' '.join(PEER_PACKAGES)} (Debian)", flush=True)
+    env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
+    subprocess.run(sudo + ["apt-get", "update", "-qq"], env=env)
+    subprocess.run(sudo + ["apt-get", "install", "-y", "-qq"] + PEER_PACKAGES, env=env)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--build", default="build", help="build directory holding the scanforge CLI")
@@ -177,6 +197,7 @@ def main():
     ap.add_argument("--quick", action="store_true", help="defaults + Open3D only, fewer samples")
     ap.add_argument("--objects", default="bunny,spot,fertility")
     args = ap.parse_args()
+    ensure_peer_packages()
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
     b = Bench(args)
     wanted = args.objects.split(",")
