@@ -8,6 +8,12 @@
 // order, so the result is identical for any thread count. Pass 3 carves, at block resolution,
 // the blocks that at least carve_frames frames have seen entirely empty (one frame is not
 // enough: a heavy-tailed depth that reads centimetres too far would carve the object's inside).
+//
+// On x86-64 CPUs with AVX2 each pass also runs eight at a time in vector lanes (pixels in pass
+// 1, the voxels of a block row in pass 2, blocks in pass 3), with the shared functions' float
+// operations in the same order and no FMA, so both paths give bitwise the same volume
+// (tests/integrate checks each against the per-voxel and per-block functions, on both paths;
+// SCANFORGE_NO_AVX2=1 forces the portable one).
 #include "integrate/cpu_integrator.hpp"
 
 #include <tbb/blocked_range.h>
