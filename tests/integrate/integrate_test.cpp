@@ -316,15 +316,19 @@ TEST(CpuIntegrator, OccupiedBandBehindTheSurface) {
 }
 
 namespace {
+/// A small deterministic generator of uniform numbers in [0, 1) (a linear congruential one).
+auto uniform01(std::uint32_t seed) {
+  return [rng = seed]() mutable {
+    rng = rng * 1664525u + 1013904223u;
+    return float(rng >> 8) / float(1u << 24);
+  };
+}
+
 /// Three tilted, noisy depth maps with holes and NaNs and mixed confidence (the last frame
 /// without), seen from rotated cameras off the axis, 24 pixels wide (three groups of eight
 /// AVX2 lanes), for the oracle tests below.
 std::vector<Frame> oracle_frames() {
-  std::uint32_t rng = 12345;
-  auto next = [&] {
-    rng = rng * 1664525u + 1013904223u;
-    return float(rng >> 8) / float(1u << 24);
-  };
+  auto next = uniform01(12345);
   std::vector<Frame> frames;
   for (int k = 0; k < 3; ++k) {
     Frame f = plane_frame(0.6f, 24, 18);  // a narrow view: touched blocks straddle its edges
@@ -478,11 +482,7 @@ TEST(CpuIntegrator, CarvingIsTheSeenEmptyRuleFrameAfterFrame) {
   IntegrationParams ip;
   ip.truncation_m = 0.04;
   ip.carve_min_frames = 2;
-  std::uint32_t rng = 777;
-  auto next = [&] {
-    rng = rng * 1664525u + 1013904223u;
-    return float(rng >> 8) / float(1u << 24);
-  };
+  auto next = uniform01(777);
   std::vector<Frame> frames;
   for (int k = 0; k < 4; ++k) {
     Frame f = plane_frame(1.2f, 160, 120, 2, k != 1);
