@@ -194,7 +194,7 @@ void bench_case(int side, const Cam& cam, const char* cam_name, double bw_gbs) {
     }
     std::snprintf(label, sizeof label, "integrate %d^3 %s sparse, with upload", side, cam_name);
     rows.push_back({label, median(t_up), npix * 4.0, "host wall clock, H2D included, batches of " +
-                                                          std::to_string(integ.batch_size())});
+                                                          std::to_string(kMaxBatch)});
 
     // Extraction and finish on this volume.
     ExtractParams ep;

@@ -377,7 +377,8 @@ FilledField::FilledField(const TsdfVolume& volume, float min_weight)
       } else {
         B.kind = BlockKind::mixed;
         kinds[b] = 2;
-        for (int r = 0; r < 64; ++r) members[r] = std::uint8_t(~members[r] & xb);
+        for (int z = 0; z < z1 - z0; ++z)  // the block's rows only: the others stay empty
+          for (int y = 0; y < y1 - y0; ++y) members[y + kB * z] = std::uint8_t(~members[y + kB * z] & xb);
       }
     }
   });

@@ -25,9 +25,9 @@
 #endif
 
 #include <algorithm>
+#include <atomic>
 #include <cstdlib>
 #include <string_view>
-#include <atomic>
 #include <vector>
 
 #include "core/tsdf_math.hpp"
@@ -48,6 +48,17 @@ struct BlockJob {
   const core::IntegrateParamsF* p;
   Voxel* vox;
   int nx, ny, nz;
+  int nbx, nby;  // blocks along x and y
+
+  /// Voxel ranges [x0, x1) x [y0, y1) x [z0, z1) of block b (the grid's last blocks are partial).
+  void extent(std::uint32_t b, int& x0, int& y0, int& z0, int& x1, int& y1, int& z1) const {
+    x0 = int(b % unsigned(nbx)) * kBlockSide;
+    y0 = int((b / unsigned(nbx)) % unsigned(nby)) * kBlockSide;
+    z0 = int(b / (unsigned(nbx) * unsigned(nby))) * kBlockSide;
+    x1 = std::min(x0 + kBlockSide, nx);
+    y1 = std::min(y0 + kBlockSide, ny);
+    z1 = std::min(z0 + kBlockSide, nz);
+  }
 };
 
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
@@ -225,15 +236,16 @@ __attribute__((target("avx2"))) int block_views_avx2(const core::BlockGridF& g, 
 }
 #endif
 
-/// Pass 2 for one block (corner voxel x0, y0, z0): each row of voxels in two steps, every
-/// voxel's pixel (project_pixel, branch-free and vectorised), then the update of those that
-/// project into the image (integrate_voxel_at; full rows in AVX2 lanes where the CPU has
-/// them). Returns the number of voxels updated.
-std::size_t update_block(const BlockJob& j, int x0, int y0, int z0, bool avx2) {
+/// Pass 2 for block b: each row of voxels in two steps, every voxel's pixel (project_pixel,
+/// branch-free and vectorised), then the update of those that project into the image
+/// (integrate_voxel_at; full rows in AVX2 lanes where the CPU has them). Returns the number of
+/// voxels updated.
+std::size_t update_block(const BlockJob& j, std::uint32_t b, bool avx2) {
   const core::CameraF& cam = *j.cam;
   const core::GridInCameraF& gc = *j.gc;
-  const int n = std::min(x0 + kBlockSide, j.nx) - x0, y1 = std::min(y0 + kBlockSide, j.ny),
-            z1 = std::min(z0 + kBlockSide, j.nz);
+  int x0, y0, z0, x1, y1, z1;
+  j.extent(b, x0, y0, z0, x1, y1, z1);
+  const int n = x1 - x0;
   std::size_t n_up = 0;
   for (int z = z0; z < z1; ++z)
     for (int y = y0; y < y1; ++y) {
@@ -265,21 +277,19 @@ std::size_t update_block(const BlockJob& j, int x0, int y0, int z0, bool avx2) {
 
 /// Asks for the voxels of block b (its 64 row pieces, spread over 8 planes of the grid) ahead
 /// of its update: no hardware prefetcher guesses that pattern.
-void prefetch_block(const BlockJob& j, std::uint32_t b, int nbx, int nby) {
-  const int x0 = int(b % unsigned(nbx)) * kBlockSide, y0 = int((b / unsigned(nbx)) % unsigned(nby)) * kBlockSide,
-            z0 = int(b / (unsigned(nbx) * unsigned(nby))) * kBlockSide;
-  const int xl = std::min(x0 + kBlockSide, j.nx) - 1, y1 = std::min(y0 + kBlockSide, j.ny),
-            z1 = std::min(z0 + kBlockSide, j.nz);
+void prefetch_block(const BlockJob& j, std::uint32_t b) {
+  int x0, y0, z0, x1, y1, z1;
+  j.extent(b, x0, y0, z0, x1, y1, z1);
   for (int z = z0; z < z1; ++z)
     for (int y = y0; y < y1; ++y) {
       const Voxel* row = j.vox + (std::size_t(j.nx) * (std::size_t(y) + std::size_t(j.ny) * z));
       __builtin_prefetch(row + x0, 1);
-      __builtin_prefetch(row + xl, 1);
+      __builtin_prefetch(row + x1 - 1, 1);
     }
 }
 
-/// Whether this CPU runs update_row_avx2 (checked once). SCANFORGE_NO_AVX2=1 turns it off,
-/// for the tests that compare both paths.
+/// Whether this CPU runs the AVX2 lanes of the three passes (checked once). SCANFORGE_NO_AVX2=1
+/// turns them off, for the tests that compare both paths.
 bool use_avx2() {
 #ifdef SF_HAVE_AVX2_PATH
   static const bool yes = [] {
@@ -399,7 +409,7 @@ class CpuIntegrator final : public Integrator {
     const VolumeGeometry& g = volume_.geometry();
     const int nbx = g.bx(), nby = g.by();
     const core::GridInCameraF gc = grid_in_camera(g, frame);
-    const BlockJob job{&cam, &gc, depth, conf, pixel_weight, &pf_, volume_.data(), g.nx, g.ny, g.nz};
+    const BlockJob job{&cam, &gc, depth, conf, pixel_weight, &pf_, volume_.data(), g.nx, g.ny, g.nz, nbx, nby};
     auto& touched = volume_.touched_blocks();
     std::atomic<std::size_t> updated{0};
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, blocks_.size(), 4),
@@ -408,10 +418,8 @@ class CpuIntegrator final : public Integrator {
       for (std::size_t i = r.begin(); i < r.end(); ++i) {
         const std::uint32_t b = blocks_[i];
         touched[b] = 1;
-        const int bx = int(b % nbx), by = int((b / nbx) % nby), bz = int(b / (std::size_t(nbx) * nby));
-        const int x0 = bx * kBlockSide, y0 = by * kBlockSide, z0 = bz * kBlockSide;
-        if (i + 1 < r.end()) prefetch_block(job, blocks_[i + 1], nbx, nby);
-        n_up += update_block(job, x0, y0, z0, avx2);
+        if (i + 1 < r.end()) prefetch_block(job, blocks_[i + 1]);
+        n_up += update_block(job, b, avx2);
       }
       updated.fetch_add(n_up, std::memory_order_relaxed);
     });

@@ -127,7 +127,7 @@ class CudaIntegrator final : public Integrator {
   }
 
   /// Copies the frame into the current batch's pinned staging slot and returns; the batch goes
-  /// to the GPU when it is full (batch_size() frames), when a frame of another size or
+  /// to the GPU when it is full (kMaxBatch frames), when a frame of another size or
   /// confidence layout arrives, or when the results are asked for (total_updates, volume).
   /// Two slots: the host fills one while the GPU uploads and integrates the other.
   void integrate_async(const Frame& f) override {
@@ -155,15 +155,8 @@ class CudaIntegrator final : public Integrator {
     std::memcpy(s->pinned_depth.get() + s->n * npix, f.depth_m.data(), npix * sizeof(float));
     if (has_conf) std::memcpy(s->pinned_conf.get() + s->n * npix, f.confidence.data(), npix);
     s->args[s->n] = frame_args(f, nullptr, nullptr);
-    if (++s->n >= batch_) flush();
+    if (++s->n == kMaxBatch) flush();
   }
-
-  /// Frames per batch (1..kMaxBatch; default kMaxBatch). 1 sends every frame on its own.
-  void set_batch_size(int n) {
-    flush();
-    batch_ = n < 1 ? 1 : (n > kMaxBatch ? kMaxBatch : n);
-  }
-  int batch_size() const { return batch_; }
 
   /// Sends the frames staged so far to the GPU (asynchronous).
   void flush() {
@@ -282,7 +275,7 @@ class CudaIntegrator final : public Integrator {
   int samples_ = 2;
   cudaStream_t stream_{};
   Slot slots_[2];
-  int slot_ = 0, sms_ = 1, batch_ = kMaxBatch;
+  int slot_ = 0, sms_ = 1;
   DeviceBuffer<Voxel> vox_;
   DeviceBuffer<std::uint8_t> touched_, free_, empty_count_;
   DeviceBuffer<float> pyramid_;
