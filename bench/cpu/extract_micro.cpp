@@ -4,14 +4,15 @@
 // process start-up and .npy decoding, and checked to give the same bytes.
 //
 //   extract_micro V.npy [--repeats N] [--threads N] [--no-normals] [--keep-all] [--stages] [--finish]
-//                 [--dump FILE]
+//                 [--cpu-time] [--dump FILE]
 //
 // --dump writes the raw arrays (positions, normals, triangles) for a byte-exact comparison.
 // With --stages it also times the three stages separately (plan: checks, policy-filled field,
 // active blocks; cells: count / scan / emit; finish: cleanup and statistics). With --finish
 // it times the steps after extraction that `scanforge mesh V.npy -o out.stl` runs before the
 // file is written: the printer transform, the final check_mesh and the STL encoding (bytes in
-// memory).
+// memory). --cpu-time times the calling thread's CPU time instead of wall time (use it with
+// --threads 1 to compare the work of two versions on a busy machine).
 // A CMake target of bench/ (build/extract_micro); bench/cpu/run.sh builds and runs it.
 #include <oneapi/tbb/global_control.h>
 
@@ -21,6 +22,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <ctime>
 #include <fstream>
 #include <string>
 #include <vector>
@@ -33,15 +35,29 @@
 #include "scanforge/volume.hpp"
 
 namespace {
-using Clock = std::chrono::steady_clock;
+/// Wall time, or with --cpu-time the calling thread's CPU time (with --threads 1 every task
+/// runs on the calling thread, so it is the work done, little disturbed by other processes on
+/// a shared machine).
+bool g_cpu_time = false;
+struct Clock {
+  using time_point = double;
+  static double now() {
+    if (g_cpu_time) {
+      timespec ts;
+      clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+      return double(ts.tv_sec) + 1e-9 * double(ts.tv_nsec);
+    }
+    return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+  }
+};
 
 /// Per-step times of repeated runs of three consecutive steps; prints medians in ms.
 struct ThreeSteps {
   std::vector<double> t[3];
-  void add(Clock::time_point t0, Clock::time_point t1, Clock::time_point t2, Clock::time_point t3) {
-    t[0].push_back(std::chrono::duration<double>(t1 - t0).count());
-    t[1].push_back(std::chrono::duration<double>(t2 - t1).count());
-    t[2].push_back(std::chrono::duration<double>(t3 - t2).count());
+  void add(double t0, double t1, double t2, double t3) {
+    t[0].push_back(t1 - t0);
+    t[1].push_back(t2 - t1);
+    t[2].push_back(t3 - t2);
   }
   double median_ms(int k) const {
     std::vector<double> v = t[k];
@@ -62,7 +78,7 @@ std::uint64_t fnv(const void* data, std::size_t n, std::uint64_t h) {
 
 int main(int argc, char** argv) {
   if (argc < 2) {
-    std::fprintf(stderr, "usage: extract_micro V.npy [--repeats N] [--threads N] [--no-normals] [--keep-all] [--dump FILE]\n");
+    std::fprintf(stderr, "usage: extract_micro V.npy [--repeats N] [--threads N] [--no-normals] [--keep-all] [--stages] [--finish] [--cpu-time] [--dump FILE]\n");
     return 2;
   }
   std::string vol_path = argv[1], dump;
@@ -78,6 +94,7 @@ int main(int argc, char** argv) {
     else if (a == "--dump" && i + 1 < argc) dump = argv[++i];
     else if (a == "--stages") stages = true;
     else if (a == "--finish") finish = true;
+    else if (a == "--cpu-time") g_cpu_time = true;
     else {
       std::fprintf(stderr, "extract_micro: unknown argument %s\n", a.c_str());
       return 2;
@@ -91,9 +108,9 @@ int main(int argc, char** argv) {
     std::vector<double> t;
     scanforge::ExtractResult r;
     for (int i = 0; i < repeats; ++i) {
-      const auto t0 = std::chrono::steady_clock::now();
+      const double t0 = Clock::now();
       r = scanforge::extract_surface(vol, params, scanforge::Device::cpu);
-      t.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+      t.push_back(Clock::now() - t0);
     }
     std::vector<double> s = t;
     std::sort(s.begin(), s.end());

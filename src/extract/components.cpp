@@ -3,52 +3,102 @@
 // guarantee; nothing is ever cut. Components are found by a union-find over vertices (the mesh
 // is manifold, so sharing a vertex is sharing an edge's worth of connectivity) and numbered in
 // order of their first triangle, which makes the choice deterministic.
+//
+// Parallel (oneTBB) without changing the result: the unions run concurrently on a lock-free
+// union-find whose links always point from the larger root to the smaller one, so when they
+// are done every component's root is its smallest vertex, whatever the order of the unions.
+// Numbering, sizes and the choice run over the triangles in order; the compaction keeps the
+// order of what survives. The output depends only on the mesh, never on the thread count.
 #include "extract/components.hpp"
+
+#include <oneapi/tbb/blocked_range.h>
+#include <oneapi/tbb/parallel_for.h>
 
 #include <algorithm>
 #include <array>
 #include <numeric>
 
 namespace scanforge::extract_detail {
+namespace {
+
+constexpr std::uint32_t kNone = 0xFFFFFFFFu;
+constexpr std::size_t kGrain = 8192;
+
+inline std::uint32_t load(const std::uint32_t* p) { return __atomic_load_n(p, __ATOMIC_RELAXED); }
+
+/// Root of x, halving the path on the way: each parent is replaced by its grandparent, which is
+/// still an ancestor. A plain (atomic, relaxed) store is enough: x is no root, so no thread
+/// links it, and a concurrent halving of x also writes one of its ancestors.
+inline std::uint32_t find(std::uint32_t* parent, std::uint32_t x) {
+  for (;;) {
+    std::uint32_t p = load(parent + x);
+    if (p == x) return x;
+    const std::uint32_t g = load(parent + p);
+    if (g != p) __atomic_store_n(parent + x, g, __ATOMIC_RELAXED);
+    x = g;
+  }
+}
+
+/// Joins the sets of a and b: the larger root is linked under the smaller one, by a
+/// compare-and-swap that fails (and is retried) when another thread linked it first.
+inline void unite(std::uint32_t* parent, std::uint32_t a, std::uint32_t b) {
+  for (;;) {
+    a = find(parent, a);
+    b = find(parent, b);
+    if (a == b) return;
+    if (a < b) std::swap(a, b);
+    std::uint32_t expected = a;
+    if (__atomic_compare_exchange_n(parent + a, &expected, b, false, __ATOMIC_RELAXED, __ATOMIC_RELAXED)) return;
+  }
+}
+
+/// Moves the elements of v whose index i has keep(i) to the front, keeping their order, and
+/// shrinks v. Runs of kept elements are moved with one copy each.
+template <class T, class Keep>
+void compact(std::vector<T>& v, const Keep& keep) {
+  std::size_t out = 0, i = 0;
+  const std::size_t n = v.size();
+  while (i < n) {
+    while (i < n && !keep(i)) ++i;
+    const std::size_t b = i;
+    while (i < n && keep(i)) ++i;
+    if (out != b) std::copy(v.begin() + std::ptrdiff_t(b), v.begin() + std::ptrdiff_t(i), v.begin() + std::ptrdiff_t(out));
+    out += i - b;
+  }
+  v.resize(out);
+}
+
+}  // namespace
 
 CleanupCounts drop_small_components(Mesh& mesh, std::vector<std::uint8_t>& vertex_flags,
                                     const ExtractParams& params) {
   CleanupCounts out;
   const std::size_t V = mesh.positions.size(), F = mesh.triangles.size();
   if (F == 0) return out;
+  auto& tris = mesh.triangles;
+  // Unions, then every vertex's parent set to its root (the component's smallest vertex).
   std::vector<std::uint32_t> parent(V);
   std::iota(parent.begin(), parent.end(), 0u);
-  auto find = [&](std::uint32_t x) {
-    while (parent[x] != x) {
-      parent[x] = parent[parent[x]];
-      x = parent[x];
+  std::uint32_t* par = parent.data();
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, F, kGrain), [&](const tbb::blocked_range<std::size_t>& r) {
+    for (std::size_t i = r.begin(); i != r.end(); ++i) {
+      unite(par, tris[i][0], tris[i][1]);
+      unite(par, tris[i][0], tris[i][2]);
     }
-    return x;
-  };
-  auto unite = [&](std::uint32_t a, std::uint32_t b) {
-    a = find(a);
-    b = find(b);
-    if (a < b)
-      parent[b] = a;
-    else if (b < a)
-      parent[a] = b;
-  };
-  for (const auto& t : mesh.triangles) {
-    unite(t[0], t[1]);
-    unite(t[0], t[2]);
-  }
-  constexpr std::uint32_t kNone = 0xFFFFFFFFu;
+  });
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, V, kGrain), [&](const tbb::blocked_range<std::size_t>& r) {
+    for (std::size_t v = r.begin(); v != r.end(); ++v) __atomic_store_n(par + v, find(par, std::uint32_t(v)), __ATOMIC_RELAXED);
+  });
+  // Components in order of their first triangle, with their sizes.
   std::vector<std::uint32_t> comp_of_root(V, kNone);
-  std::vector<std::uint32_t> tri_comp(F);
   std::vector<std::size_t> size;
   for (std::size_t i = 0; i < F; ++i) {
-    const std::uint32_t r = find(mesh.triangles[i][0]);
-    if (comp_of_root[r] == kNone) {
-      comp_of_root[r] = std::uint32_t(size.size());
+    std::uint32_t& c = comp_of_root[par[tris[i][0]]];
+    if (c == kNone) {
+      c = std::uint32_t(size.size());
       size.push_back(0);
     }
-    tri_comp[i] = comp_of_root[r];
-    ++size[tri_comp[i]];
+    ++size[c];
   }
   std::size_t largest = 0;
   for (std::size_t c = 0; c < size.size(); ++c)
@@ -69,36 +119,25 @@ CleanupCounts drop_small_components(Mesh& mesh, std::vector<std::uint8_t>& verte
   out.dropped = size.size() - kept;
   if (out.dropped == 0) return out;
 
-  // Compact, preserving the order of the surviving vertices and triangles.
-  // In place: triangle i moves to slot k <= i, so no second triangle array is touched.
-  std::vector<std::uint32_t> remap(V, kNone);
-  auto& tris = mesh.triangles;
-  std::size_t k = 0;
-  for (std::size_t i = 0; i < F; ++i) {
-    if (!keep[tri_comp[i]]) {
-      ++out.triangles_dropped;
-      continue;
-    }
-    const std::array<std::uint32_t, 3> t = tris[i];
-    tris[k++] = t;
-    for (std::uint32_t v : t) remap[v] = 0;
-  }
-  tris.resize(k);
+  // Compact, preserving the order of the surviving vertices and triangles. Every vertex is a
+  // corner of some triangle, so a vertex survives with its component.
+  auto vertex_kept = [&](std::size_t v) { return keep[comp_of_root[par[v]]] != 0; };
+  std::vector<std::uint32_t> remap(V);
   std::uint32_t n = 0;
-  const bool has_normals = mesh.normals.size() == V;
-  for (std::size_t v = 0; v < V; ++v) {
-    if (remap[v] == kNone) continue;
-    remap[v] = n;
-    mesh.positions[n] = mesh.positions[v];
-    if (has_normals) mesh.normals[n] = mesh.normals[v];
-    vertex_flags[n] = vertex_flags[v];
-    ++n;
-  }
-  mesh.positions.resize(n);
-  if (has_normals) mesh.normals.resize(n);
-  vertex_flags.resize(n);
-  for (auto& t : tris)
-    for (auto& v : t) v = remap[v];
+  for (std::size_t v = 0; v < V; ++v) remap[v] = vertex_kept(v) ? n++ : kNone;
+  // compact() tests an element before it moves the run holding it, and runs only move down,
+  // so the triangle test reads each triangle in its original slot.
+  const std::size_t tris_before = tris.size();
+  compact(tris, [&](std::size_t i) { return vertex_kept(tris[i][0]); });
+  out.triangles_dropped = tris_before - tris.size();
+  compact(mesh.positions, vertex_kept);
+  if (mesh.normals.size() == V) compact(mesh.normals, vertex_kept);
+  compact(vertex_flags, vertex_kept);
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, tris.size(), kGrain),
+                    [&](const tbb::blocked_range<std::size_t>& r) {
+                      for (std::size_t i = r.begin(); i != r.end(); ++i)
+                        for (auto& v : tris[i]) v = remap[v];
+                    });
   return out;
 }
 

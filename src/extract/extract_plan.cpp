@@ -165,18 +165,38 @@ ExtractResult finish_extraction(const ExtractPlan& plan, RawSurface&& raw, const
   stats.triangles_dropped = cc.triangles_dropped;
   stats.vertices = mesh.positions.size();
   stats.triangles = mesh.triangles.size();
-  for (const auto& t : mesh.triangles) {
-    const Vec3d a = to_d(mesh.positions[t[0]]), b = to_d(mesh.positions[t[1]]), c = to_d(mesh.positions[t[2]]);
-    const double area = 0.5 * norm(cross(b - a, c - a));
-    stats.area_m2 += area;
-    const std::uint8_t f0 = vflags[t[0]], f1 = vflags[t[1]], f2 = vflags[t[2]];
-    if ((f0 | f1 | f2) & mc::kFlagUnobserved) stats.area_closed_unobserved_m2 += area;
-    const int box0 = (f0 & mc::kFlagBoxMask) >> mc::kFlagBoxShift;
-    if (box0 != 0 && box0 == ((f1 & mc::kFlagBoxMask) >> mc::kFlagBoxShift) &&
-        box0 == ((f2 & mc::kFlagBoxMask) >> mc::kFlagBoxShift)) {
-      stats.area_closed_box_m2 += area;
-      if (box0 - 1 == params.support_face) stats.area_base_m2 += area;
+  // Areas summed per fixed run of triangles in parallel, then the runs' sums in order: the
+  // same figures for any number of threads.
+  struct Areas {
+    double total = 0, unobserved = 0, box = 0, base = 0;
+  };
+  constexpr std::size_t kRun = 16384;
+  std::vector<Areas> runs((mesh.triangles.size() + kRun - 1) / kRun);
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, runs.size(), 1), [&](const tbb::blocked_range<std::size_t>& r) {
+    for (std::size_t k = r.begin(); k != r.end(); ++k) {
+      Areas s;
+      for (std::size_t i = k * kRun; i < std::min(mesh.triangles.size(), (k + 1) * kRun); ++i) {
+        const auto& t = mesh.triangles[i];
+        const Vec3d a = to_d(mesh.positions[t[0]]), b = to_d(mesh.positions[t[1]]), c = to_d(mesh.positions[t[2]]);
+        const double area = 0.5 * norm(cross(b - a, c - a));
+        s.total += area;
+        const std::uint8_t f0 = vflags[t[0]], f1 = vflags[t[1]], f2 = vflags[t[2]];
+        if ((f0 | f1 | f2) & mc::kFlagUnobserved) s.unobserved += area;
+        const int box0 = (f0 & mc::kFlagBoxMask) >> mc::kFlagBoxShift;
+        if (box0 != 0 && box0 == ((f1 & mc::kFlagBoxMask) >> mc::kFlagBoxShift) &&
+            box0 == ((f2 & mc::kFlagBoxMask) >> mc::kFlagBoxShift)) {
+          s.box += area;
+          if (box0 - 1 == params.support_face) s.base += area;
+        }
+      }
+      runs[k] = s;
     }
+  });
+  for (const Areas& s : runs) {
+    stats.area_m2 += s.total;
+    stats.area_closed_unobserved_m2 += s.unobserved;
+    stats.area_closed_box_m2 += s.box;
+    stats.area_base_m2 += s.base;
   }
   result.stats = stats;
   return result;

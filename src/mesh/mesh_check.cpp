@@ -31,7 +31,6 @@
 #include <vector>
 
 #include <nlohmann/json.hpp>
-#include <oneapi/tbb/parallel_sort.h>
 
 #include "scanforge/error.hpp"
 #include "scanforge/mesh.hpp"
@@ -122,23 +121,35 @@ MeshCheckReport check_mesh(const Mesh& mesh) {
     if (!referenced[v]) ++r.unreferenced_vertices;
 
   // --- Coincident vertices: referenced vertices sharing bitwise-equal coordinates ----------
+  // One pass with an open-addressing hash set of positions (linear probing, at most half
+  // full): a vertex whose position is already in the set is an extra copy.
   {
-    struct PosKey {
-      std::array<std::uint32_t, 3> bits;
-      std::uint32_t v;
+    auto hash = [](std::uint32_t x, std::uint32_t y, std::uint32_t z) {
+      std::uint64_t h = (std::uint64_t(x) << 32 | y) * 0x9E3779B97F4A7C15ull;
+      h ^= (h >> 29) ^ (std::uint64_t(z) * 0xBF58476D1CE4E5B9ull);
+      h *= 0x94D049BB133111EBull;
+      return h ^ (h >> 31);
     };
-    std::vector<PosKey> keys;
-    keys.reserve(V);
-    for (std::size_t v = 0; v < V; ++v)
-      if (referenced[v]) {
-        const Vec3f& p = mesh.positions[v];
-        keys.push_back({{float_key(p.x), float_key(p.y), float_key(p.z)}, std::uint32_t(v)});
+    std::size_t cap = 16;
+    while (cap < 2 * V) cap *= 2;
+    constexpr std::uint32_t kEmpty = std::numeric_limits<std::uint32_t>::max();
+    std::vector<std::uint32_t> slot(cap, kEmpty);
+    for (std::size_t v = 0; v < V; ++v) {
+      if (!referenced[v]) continue;
+      const Vec3f& p = mesh.positions[v];
+      const std::uint32_t x = float_key(p.x), y = float_key(p.y), z = float_key(p.z);
+      for (std::size_t i = hash(x, y, z) & (cap - 1);; i = (i + 1) & (cap - 1)) {
+        if (slot[i] == kEmpty) {
+          slot[i] = std::uint32_t(v);
+          break;
+        }
+        const Vec3f& q = mesh.positions[slot[i]];
+        if (float_key(q.x) == x && float_key(q.y) == y && float_key(q.z) == z) {
+          ++r.coincident_vertices;  // each extra copy
+          break;
+        }
       }
-    tbb::parallel_sort(keys.begin(), keys.end(), [](const PosKey& a, const PosKey& b) {
-      return a.bits != b.bits ? a.bits < b.bits : a.v < b.v;
-    });
-    for (std::size_t i = 1; i < keys.size(); ++i)
-      if (keys[i].bits == keys[i - 1].bits) ++r.coincident_vertices;  // each extra copy
+    }
   }
 
   // --- Half-edges, ordered by (key, half-edge) so that the uses of each edge are adjacent ----

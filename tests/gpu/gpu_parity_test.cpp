@@ -73,7 +73,9 @@ TsdfVolume integrate_all(Device d, bool per_frame = false, std::vector<std::size
     ++n;
   }
   EXPECT_EQ(n, 100);
-  if (per_frame) EXPECT_EQ(integ->total_updates(), sum);
+  if (per_frame) {
+    EXPECT_EQ(integ->total_updates(), sum);
+  }
   return integ->volume();
 }
 }  // namespace

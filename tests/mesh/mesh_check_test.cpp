@@ -4,9 +4,11 @@
 #include <nlohmann/json.hpp>
 #include <oneapi/tbb/global_control.h>
 
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <numbers>
+#include <set>
 
 #include "mesh/mesh_fixtures.hpp"
 #include "scanforge/error.hpp"
@@ -186,6 +188,35 @@ TEST(CheckMesh, CoincidentVerticesAreReported) {
   EXPECT_EQ(r.components, 2u);
   EXPECT_FALSE(r.printable);
   EXPECT_TRUE(has_problem(r, "1 coincident vertex"));
+}
+
+TEST(CheckMesh, CoincidentCountIsReferencedVerticesLessDistinctPositions) {
+  // Random vertices on a coarse grid (many share a position, some at -0), random triangles
+  // that leave some vertices unreferenced: the count must match a set-based oracle.
+  std::uint64_t s = 12345;
+  auto next = [&s] {
+    s = s * 6364136223846793005ull + 1442695040888963407ull;
+    return std::uint32_t(s >> 33);
+  };
+  Mesh m;
+  for (int i = 0; i < 5000; ++i) {
+    auto c = [&] { return float(int(next() % 7) - 3) * (next() % 2 ? 1.0f : -1.0f) * 0.5f; };
+    m.positions.push_back({c(), c(), c()});
+  }
+  for (int i = 0; i < 3000; ++i) m.triangles.push_back({next() % 4000, next() % 4000, next() % 4000});
+  std::vector<char> used(m.positions.size(), 0);
+  for (const auto& t : m.triangles)
+    for (std::uint32_t v : t) used[v] = 1;
+  std::set<std::array<float, 3>> distinct;
+  std::size_t referenced = 0;
+  for (std::size_t v = 0; v < m.positions.size(); ++v)
+    if (used[v]) {
+      ++referenced;
+      const Vec3f& p = m.positions[v];
+      distinct.insert({p.x + 0.0f, p.y + 0.0f, p.z + 0.0f});  // -0 + 0 is +0
+    }
+  ASSERT_LT(distinct.size(), referenced);
+  EXPECT_EQ(check_mesh(m).coincident_vertices, referenced - distinct.size());
 }
 
 TEST(CheckMesh, ZeroAreaAndRepeatedIndexTrianglesAreDegenerate) {
