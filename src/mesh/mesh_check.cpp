@@ -1,8 +1,8 @@
 // The printability checker: the project's own judge of "would a slicer accept this mesh".
 //
 // Everything is derived from one sorted list of half-edges. Each triangle corner contributes
-// the directed edge corner -> next corner, keyed by (min vertex, max vertex) in 64 bits; after a
-// sort the uses of every undirected edge are adjacent, which gives in one pass the boundary
+// the directed edge corner -> next corner, keyed by (min vertex, max vertex); once they are
+// ordered by key the uses of every undirected edge are adjacent, which gives in one pass the boundary
 // edges (one use), non-manifold edges (more than two), misoriented edges (two uses in the same
 // direction) and the adjacency used by two union-finds: one over triangles (connected
 // components) and one over triangle corners (the fans around each vertex). Two corners at the
@@ -22,10 +22,12 @@
 // counted among referenced vertices only (a stray unused vertex cannot reach a slicer), as the
 // number of extra copies: two vertices at one position count as one coincident vertex.
 #include <algorithm>
+#include <array>
 #include <bit>
 #include <cmath>
 #include <cstdint>
 #include <limits>
+#include <memory>
 #include <numeric>
 #include <string>
 #include <vector>
@@ -64,9 +66,10 @@ class UnionFind {
   std::vector<std::uint32_t> parent_;
 };
 
+/// A half-edge in the bucket of its smaller vertex.
 struct HalfEdge {
-  std::uint64_t key;  ///< (min vertex << 32) | max vertex
-  std::uint32_t he;   ///< 3 * triangle + corner; the edge runs from that corner to the next
+  std::uint32_t hi;  ///< the larger vertex
+  std::uint32_t he;  ///< 3 * triangle + corner; the edge runs from that corner to the next
 };
 
 inline std::uint32_t float_key(float v) {
@@ -99,10 +102,15 @@ MeshCheckReport check_mesh(const Mesh& mesh) {
 
   auto pos = [&](std::uint32_t v) { return to_d(mesh.positions[v]); };
 
-  // --- Degenerate triangles, area and signed volume (double, triangle order) ---------------
+  // --- Degenerate triangles ------------------------------------------------------------------
+  // (Areas and signed volumes are summed later, per component, in triangle order; a triangle
+  // with a repeated index adds nothing to either.)
   std::vector<std::uint8_t> topo(F, 0);  // triangle has three distinct indices
   std::vector<std::uint8_t> referenced(V, 0);
-  std::vector<double> tri_area(F, 0.0), tri_volume(F, 0.0);
+  auto twice_area_of = [&](const std::array<std::uint32_t, 3>& tri) {
+    const Vec3d a = pos(tri[0]), b = pos(tri[1]), c = pos(tri[2]);
+    return norm(cross(b - a, c - a));
+  };
   for (std::size_t t = 0; t < F; ++t) {
     const auto& tri = mesh.triangles[t];
     for (std::uint32_t v : tri) referenced[v] = 1;
@@ -111,11 +119,7 @@ MeshCheckReport check_mesh(const Mesh& mesh) {
       continue;
     }
     topo[t] = 1;
-    Vec3d a = pos(tri[0]), b = pos(tri[1]), c = pos(tri[2]);
-    double twice_area = norm(cross(b - a, c - a));
-    if (!(twice_area > 0.0)) ++r.degenerate_triangles;  // zero, or NaN from bad coordinates
-    tri_area[t] = 0.5 * twice_area;
-    tri_volume[t] = dot(a, cross(b, c)) / 6.0;
+    if (!(twice_area_of(tri) > 0.0)) ++r.degenerate_triangles;  // zero, or NaN from bad coordinates
   }
   for (std::size_t v = 0; v < V; ++v)
     if (!referenced[v]) ++r.unreferenced_vertices;
@@ -152,32 +156,33 @@ MeshCheckReport check_mesh(const Mesh& mesh) {
     }
   }
 
-  // --- Half-edges, ordered by (key, half-edge) so that the uses of each edge are adjacent ----
+  // --- Half-edges, grouped by their smaller vertex and ordered so that the uses of each edge
+  // are adjacent ------------------------------------------------------------------------------
   // A counting sort on the smaller vertex (linear, one bucket per vertex, filled in half-edge
-  // order), then each bucket ordered by the larger vertex: the same order as a full sort of
-  // (key, he), for a fraction of its cost, since a vertex has only a handful of edges.
-  std::vector<HalfEdge> edges;
+  // order), then each bucket ordered by (larger vertex, half-edge): the order of a full sort of
+  // (edge, half-edge), for a fraction of its cost, since a vertex has only a handful of edges.
+  // The bucket holds the smaller vertex, so a half-edge stores only the larger one (8 bytes).
+  std::vector<std::uint32_t> start(V + 1, 0);
+  for (std::size_t t = 0; t < F; ++t) {
+    if (!topo[t]) continue;
+    const auto& tri = mesh.triangles[t];
+    for (int c = 0; c < 3; ++c) ++start[std::min(tri[c], tri[(c + 1) % 3]) + 1];
+  }
+  for (std::size_t v = 0; v < V; ++v) start[v + 1] += start[v];
+  const std::size_t n_half = start[V];
+  std::unique_ptr<HalfEdge[]> edges(new HalfEdge[n_half]);  // every entry is written below
   {
-    std::vector<std::uint32_t> start(V + 1, 0);
-    for (std::size_t t = 0; t < F; ++t) {
-      if (!topo[t]) continue;
-      const auto& tri = mesh.triangles[t];
-      for (int c = 0; c < 3; ++c) ++start[std::min(tri[c], tri[(c + 1) % 3]) + 1];
-    }
-    for (std::size_t v = 0; v < V; ++v) start[v + 1] += start[v];
-    edges.resize(start[V]);
     std::vector<std::uint32_t> fill(start.begin(), start.end() - 1);
     for (std::size_t t = 0; t < F; ++t) {
       if (!topo[t]) continue;
       const auto& tri = mesh.triangles[t];
       for (int c = 0; c < 3; ++c) {
-        const std::uint64_t a = tri[c], b = tri[(c + 1) % 3];
-        const std::uint64_t lo = std::min(a, b);
-        edges[fill[lo]++] = {(lo << 32) | std::max(a, b), std::uint32_t(3 * t + c)};
+        const std::uint32_t a = tri[c], b = tri[(c + 1) % 3];
+        edges[fill[std::min(a, b)]++] = {std::max(a, b), std::uint32_t(3 * t + c)};
       }
     }
-    auto less = [](const HalfEdge& x, const HalfEdge& y) { return x.key != y.key ? x.key < y.key : x.he < y.he; };
-    HalfEdge* he = edges.data();  // null when no triangle has three distinct corners
+    auto less = [](const HalfEdge& x, const HalfEdge& y) { return x.hi != y.hi ? x.hi < y.hi : x.he < y.he; };
+    HalfEdge* he = edges.get();
     for (std::size_t v = 0; v < V; ++v) {
       const std::size_t b = start[v], e = start[v + 1];
       if (e - b < 2) continue;
@@ -189,6 +194,16 @@ MeshCheckReport check_mesh(const Mesh& mesh) {
       }
     }
   }
+  /// Calls body(i, j) for the uses [i, j) of each undirected edge, in edge order.
+  auto for_each_edge = [&](auto&& body) {
+    for (std::size_t v = 0; v < V; ++v)
+      for (std::size_t i = start[v], e = start[v + 1]; i < e;) {
+        std::size_t j = i + 1;
+        while (j < e && edges[j].hi == edges[i].hi) ++j;
+        body(i, j);
+        i = j;
+      }
+  };
 
   auto from_vertex = [&](std::uint32_t he) { return mesh.triangles[he / 3][he % 3]; };
   auto next_corner = [](std::uint32_t he) { return 3 * (he / 3) + (he % 3 + 1) % 3; };
@@ -196,9 +211,7 @@ MeshCheckReport check_mesh(const Mesh& mesh) {
   UnionFind tri_uf(F);
   UnionFind corner_uf(3 * F);
   std::size_t E = 0;
-  for (std::size_t i = 0; i < edges.size();) {
-    std::size_t j = i + 1;
-    while (j < edges.size() && edges[j].key == edges[i].key) ++j;
+  for_each_edge([&](std::size_t i, std::size_t j) {
     const std::size_t uses = j - i;
     ++E;
     const std::uint32_t h0 = edges[i].he;
@@ -217,8 +230,7 @@ MeshCheckReport check_mesh(const Mesh& mesh) {
         corner_uf.unite(next_corner(h), h0);
       }
     }
-    i = j;
-  }
+  });
 
   // --- Components, numbered by their first triangle -----------------------------------------
   constexpr std::uint32_t kNone = std::numeric_limits<std::uint32_t>::max();
@@ -241,22 +253,23 @@ MeshCheckReport check_mesh(const Mesh& mesh) {
       std::uint32_t c = comp_of_root[root];
       comp_of_tri[t] = c;
       comps[c].triangles += 1;
-      comps[c].area += tri_area[t];
-      comps[c].volume += tri_volume[t];
+      const auto& tri = mesh.triangles[t];
+      const Vec3d a = pos(tri[0]), b = pos(tri[1]), cc = pos(tri[2]);
+      const double area = 0.5 * norm(cross(b - a, cc - a)), volume = dot(a, cross(b, cc)) / 6.0;
+      comps[c].area += area;
+      comps[c].volume += volume;
+      r.area += area;
+      r.volume += volume;
     }
   }
-  for (std::size_t i = 0; i < edges.size();) {
-    std::size_t j = i + 1;
-    while (j < edges.size() && edges[j].key == edges[i].key) ++j;
+  for_each_edge([&](std::size_t i, std::size_t j) {
     const std::uint32_t c = comp_of_tri[edges[i].he / 3];
     flags[c].edges += 1;
     if (j - i == 1) comps[c].boundary_edges += 1;
     if (j - i > 2 || (j - i == 2 && from_vertex(edges[i + 1].he) == from_vertex(edges[i].he)))
       flags[c].bad_edges += 1;
-    i = j;
-  }
-  edges.clear();
-  edges.shrink_to_fit();
+  });
+  edges.reset();
 
   // --- Vertices per component and fans per vertex ------------------------------------------
   // Nearly every vertex lies in one component and one fan, so only the exceptions are sorted.
@@ -318,10 +331,6 @@ MeshCheckReport check_mesh(const Mesh& mesh) {
       ++closed_components;
       if (!(cr.volume > 0)) ++inward_components;
     }
-  }
-  for (std::size_t t = 0; t < F; ++t) {
-    r.area += tri_area[t];
-    r.volume += tri_volume[t];
   }
   r.components = comps.size();
   r.euler = (long long)topo_vertices - (long long)E + (long long)topo_triangles;
