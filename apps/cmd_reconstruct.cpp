@@ -51,6 +51,13 @@ void register_fn(CLI::App& app) {
       ->capture_default_str();
   sub->add_option("--behind-weight", a->integ.behind_weight, "Weight of that band relative to the pixel's")
       ->capture_default_str();
+  sub->add_option("--behind-max-weight", a->integ.behind_max_weight,
+                  "Weight the band may give a voxel: its votes still move the average, but raise the weight "
+                  "at most to this, below the outlier rejection's confidence (weight 3), so that a gap seen from one "
+                  "side cannot turn solid however many frames vote (0 = no limit)")
+      ->capture_default_str();
+  sub->add_flag("--behind-limit-free", a->integ.behind_limit_free,
+                "Apply --behind-max-weight also to voxels whose average says free space");
   sub->add_option("--carve-frames", a->integ.carve_min_frames,
                   "Frames that must see a block entirely empty before it is carved as free space")
       ->capture_default_str();
@@ -88,6 +95,11 @@ void register_fn(CLI::App& app) {
       throw Error(ErrorKind::invalid_input, "--behind must be 0-100 truncation distances");
     if (!(a->integ.behind_weight >= 0) || !std::isfinite(a->integ.behind_weight) || a->integ.behind_weight > 1)
       throw Error(ErrorKind::invalid_input, "--behind-weight must be 0-1");
+    if (!(a->integ.behind_max_weight >= 0) || !std::isfinite(a->integ.behind_max_weight) ||
+        a->integ.behind_max_weight > 1000)
+      throw Error(ErrorKind::invalid_input, "--behind-max-weight must be 0-1000");
+    o.integration.behind_max_weight = a->integ.behind_max_weight;
+    o.integration.behind_limit_free = a->integ.behind_limit_free;
     if (a->integ.carve_min_frames < 1 || a->integ.carve_min_frames > 255)
       throw Error(ErrorKind::invalid_input, "--carve-frames must be 1-255");
     if (!(a->integ.front_trunc >= 0) || !std::isfinite(a->integ.front_trunc) || a->integ.front_trunc > 100)

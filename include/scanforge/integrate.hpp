@@ -34,6 +34,14 @@ struct IntegrationParams {
   /// reach). 0 or a zero weight: none (the plain TSDF).
   double behind_trunc = 4.0;
   float behind_weight = 0.2f;
+  /// Limit on the weight the band gives (0 = none, the plain average): a band vote still moves
+  /// the voxel's average but raises its weight at most to behind_max_weight, so that band votes
+  /// alone never reach the outlier rejection's confidence (weight 3) however many frames vote
+  /// (core::band_capped_weight, docs/ACCURACY.md "Error growing with the frame count").
+  /// Voxels whose average says free space are left to the plain average unless
+  /// behind_limit_free is set. The default, 2, is below that confidence at any frame count.
+  float behind_max_weight = 2.0f;
+  bool behind_limit_free = false;
   /// Frames that must see an 8^3 block entirely empty before it is carved as free space.
   int carve_min_frames = 3;
 };

@@ -8,7 +8,8 @@
 // pixel's weight, and their weight grows by that weight up to the cap (paper section 2.1).
 // Voxels a little further behind the surface, -(mu + behind) <= sdf < -mu, are inside the
 // object as far as this pixel can tell: they take the value -1 at a reduced weight
-// (behind_weight times the pixel's weight). Without this, nothing but outliers ever reaches
+// (behind_weight times the pixel's weight); with behind_max_weight > 0 they raise the voxel's
+// weight at most to that (band_capped_weight). Without this, nothing but outliers ever reaches
 // the interior of a solid object: a heavy-tailed depth that reads too far writes free space
 // (+1) there, and with no observation to contradict it the object comes out as a thin,
 // perforated shell. Voxels further behind are left alone (thin parts stay thin).
@@ -34,6 +35,8 @@ struct IntegrateParamsF {
   float front_m;        // free-space band in front of the truncation band (0 = none)
   float behind_m;       // occupied band behind the truncation band (0 = none)
   float behind_weight;  // its weight, relative to the pixel's
+  float behind_max_weight;  // the band raises a voxel's weight at most to this (0 = no limit)
+  int behind_limit_free;    // 1: that limit also where the voxel's average says free (tsdf > 0)
   int carve_frames;     // frames that must see a block empty before it is carved (>= 1)
 };
 
@@ -97,6 +100,25 @@ SF_HD void tsdf_update(float& tsdf, float& weight, float sdf_m, float w_obs,
   weight = Wn < p.max_weight ? Wn : p.max_weight;
 }
 
+/// The weight a voxel keeps after a vote of the occupied band when behind_max_weight > 0: the
+/// vote moves the average like any other, but raises the weight only up to behind_max_weight
+/// (it never lowers it). The band alone then never makes a voxel as certain as a few direct
+/// measurements, however many frames of one orbit vote. Without the limit the band's weight
+/// grows with the frame count, and once it passes the outlier rejection's confidence
+/// threshold (weight 3) a gap that views from one side fill with band votes (between the
+/// bunny's ears) becomes a "confident surface": the later views that see through the gap are
+/// then rejected as see-through outliers, their free-space evidence is lost and the gap comes
+/// out solid (docs/ACCURACY.md). Past the limit the band's votes keep pulling the value toward
+/// -1 at a fixed rate (a far-reading outlier inside a solid is still out-voted). Unless
+/// behind_limit_free is set, voxels whose average says free space (tsdf > 0 with some weight)
+/// are left to the plain average: there the fixed-rate pull would let many band votes wipe
+/// out what another view saw. `W` is the weight before the vote, `updated` the capped weight
+/// tsdf_update gave.
+SF_HD float band_capped_weight(float W, float updated, const IntegrateParamsF& p) {
+  const float lim = p.behind_max_weight > 0.0f ? (W > p.behind_max_weight ? W : p.behind_max_weight) : p.max_weight;
+  return updated < lim ? updated : lim;
+}
+
 /// The voxel grid seen from the camera: voxel (x, y, z) sits at camera point
 /// c0 + x a0 + y a1 + z a2. Computed once per frame on the host (in double), so that the CPU
 /// loop and the CUDA kernel evaluate exactly the same float expressions per voxel.
@@ -125,12 +147,16 @@ SF_HD bool integrate_voxel_at(float& tsdf, float& weight, float zc, int pix, con
   if (!(d >= p.min_depth_m) || !(d <= p.max_depth_m)) return false;  // also rejects 0 / NaN
   const float sdf = d - zc;
   float w = conf ? p.conf_weight[conf[pix] > 2 ? 2 : conf[pix]] : p.conf_weight[2];
-  if (sdf < -p.trunc_m) {
+  const bool band = sdf < -p.trunc_m;
+  if (band) {
     if (!(sdf >= -p.trunc_m - p.behind_m)) return false;
     w = w * p.behind_weight;
   }
   if (!(w > 0.0f)) return false;
+  const float W = weight;
+  const bool seen_free = (W > 0.0f) & (tsdf > 0.0f);  // before this vote
   tsdf_update(tsdf, weight, sdf, w, p);
+  if (band && (p.behind_limit_free || !seen_free)) weight = band_capped_weight(W, weight, p);
   return true;
 }
 

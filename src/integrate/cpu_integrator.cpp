@@ -123,7 +123,16 @@ __attribute__((target("avx2"))) std::size_t update_row_avx2(Voxel* row, const fl
                                   _mm256_set1_ps(1.0f));
   const __m256 Wn = _mm256_add_ps(W, w);
   const __m256 tn = _mm256_div_ps(_mm256_add_ps(_mm256_mul_ps(W, t), _mm256_mul_ps(w, dn)), Wn);
-  const __m256 wn = _mm256_min_ps(Wn, _mm256_set1_ps(p.max_weight));
+  __m256 wn = _mm256_min_ps(Wn, _mm256_set1_ps(p.max_weight));
+  // core::band_capped_weight in the band's lanes (those not seen free unless behind_limit_free):
+  // min(wn, W > limit ? W : limit).
+  if (p.behind_max_weight > 0.0f) {
+    __m256 capped = behind;
+    if (!p.behind_limit_free)
+      capped = _mm256_andnot_ps(_mm256_and_ps(_mm256_cmp_ps(W, zero, _CMP_GT_OQ), _mm256_cmp_ps(t, zero, _CMP_GT_OQ)),
+                                capped);
+    wn = _mm256_blendv_ps(wn, _mm256_min_ps(wn, _mm256_max_ps(W, _mm256_set1_ps(p.behind_max_weight))), capped);
+  }
   const __m256 t2 = _mm256_blendv_ps(t, tn, ok), W2 = _mm256_blendv_ps(W, wn, ok);
   _mm256_storeu_ps(&row[0].tsdf, _mm256_unpacklo_ps(t2, W2));
   _mm256_storeu_ps(&row[4].tsdf, _mm256_unpackhi_ps(t2, W2));

@@ -39,6 +39,10 @@ inline core::IntegrateParamsF core_params(const IntegrationParams& p) {
   f.front_m = float(p.front_trunc * p.truncation_m);
   f.behind_m = p.behind_weight > 0 ? float(p.behind_trunc * p.truncation_m) : 0.0f;
   f.behind_weight = p.behind_weight;
+  if (!(p.behind_max_weight >= 0) || !std::isfinite(p.behind_max_weight))
+    throw Error(ErrorKind::invalid_input, "the weight limit of the band behind the surface must be >= 0");
+  f.behind_max_weight = p.behind_max_weight;
+  f.behind_limit_free = p.behind_limit_free ? 1 : 0;
   f.carve_frames = p.carve_min_frames;
   return f;
 }

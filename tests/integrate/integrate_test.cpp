@@ -315,6 +315,90 @@ TEST(CpuIntegrator, OccupiedBandBehindTheSurface) {
   EXPECT_GE(behind, 3u);
 }
 
+// The occupied band's weight limit (IntegrationParams::behind_max_weight, core::band_capped_weight):
+// band votes move the average but raise the weight only up to the limit, never lower it, and
+// (unless behind_limit_free) leave voxels whose average says free space to the plain average.
+TEST(TsdfUpdate, OccupiedBandWeightLimit) {
+  core::IntegrateParamsF p = params_f(0.01f);
+  p.behind_m = 0.04f;
+  p.behind_weight = 0.2f;
+  const float depth = 0.5f;
+  const std::uint8_t conf = 2;
+  const float zc = depth + 0.02f;  // 2 mu behind the surface: in the band
+  auto votes = [&](core::IntegrateParamsF q, float tsdf, float weight, int n) {
+    Voxel v{tsdf, weight};
+    for (int k = 0; k < n; ++k) EXPECT_TRUE(core::integrate_voxel_at(v.tsdf, v.weight, zc, 0, &depth, &conf, q));
+    return v;
+  };
+  // No limit (0): the weight grows by 0.2 a vote.
+  EXPECT_FLOAT_EQ(votes(p, 1.0f, 0.0f, 10).weight, 2.0f);
+  core::IntegrateParamsF lim = p;
+  lim.behind_max_weight = 0.5f;
+  Voxel v = votes(lim, 1.0f, 0.0f, 10);  // a voxel only the band reaches
+  EXPECT_EQ(v.weight, 0.5f);
+  EXPECT_FLOAT_EQ(v.tsdf, -1.0f);
+  // Weight above the limit from direct measurements is kept, not lowered; the value moves.
+  v = votes(lim, -0.5f, 1.0f, 1);
+  EXPECT_EQ(v.weight, 1.0f);
+  EXPECT_FLOAT_EQ(v.tsdf, (-0.5f - 0.2f) / 1.2f);
+  // A voxel seen free (tsdf > 0): the plain average, unless the limit applies there too.
+  v = votes(lim, 0.5f, 1.0f, 1);
+  EXPECT_FLOAT_EQ(v.weight, 1.2f);
+  EXPECT_FLOAT_EQ(v.tsdf, (0.5f - 0.2f) / 1.2f);
+  lim.behind_limit_free = 1;
+  v = votes(lim, 0.5f, 1.0f, 1);
+  EXPECT_EQ(v.weight, 1.0f);
+  EXPECT_FLOAT_EQ(v.tsdf, (0.5f - 0.2f) / 1.2f);
+  // The truncation band itself is never limited.
+  Voxel near{1.0f, 0.0f};
+  for (int k = 0; k < 10; ++k) core::integrate_voxel_at(near.tsdf, near.weight, depth + 0.005f, 0, &depth, &conf, lim);
+  EXPECT_FLOAT_EQ(near.weight, 10.0f);
+}
+
+// Through the integrator and the options: twenty frames of a plane give the band's voxels the
+// limit's weight (2), not 20 x 0.25 = 5, and leave every other voxel as without the limit.
+TEST(CpuIntegrator, OccupiedBandWeightLimitOverManyFrames) {
+  VolumeGeometry g = small_grid();
+  g.nx = g.ny = 16;
+  g.origin_m = {-0.0375, -0.0375, 0.3};
+  g.nz = 80;
+  IntegrationParams plain;
+  plain.truncation_m = 0.01;
+  plain.behind_trunc = 2.0;
+  plain.behind_weight = 0.25f;
+  plain.behind_max_weight = 0.0f;  // no limit
+  IntegrationParams ip = plain;
+  ip.behind_max_weight = 2.0f;
+  EXPECT_EQ(core_params(ip).behind_max_weight, 2.0f);
+  ip.behind_max_weight = -1.0f;
+  EXPECT_THROW(core_params(ip), Error);
+  ip.behind_max_weight = 2.0f;
+  const float D = 0.45f;
+  Frame f = plane_frame(D, 160, 120);
+  f.K = {150.0, 150.0, 79.5, 59.5, 160, 120};
+  auto a = make_cpu_integrator(g, ip), b = make_cpu_integrator(g, plain);
+  for (int k = 0; k < 20; ++k) {
+    a->integrate(f);
+    b->integrate(f);
+  }
+  std::size_t band = 0;
+  for (int z = 0; z < g.nz; ++z) {
+    const double sdf = D - (g.origin_m.z + z * g.voxel_size_m);
+    const Voxel& x = a->volume().at(8, 8, z);
+    const Voxel& y = b->volume().at(8, 8, z);
+    if (sdf < -ip.truncation_m - 1e-4 && sdf > -3 * ip.truncation_m + 1e-4) {
+      EXPECT_EQ(x.weight, 2.0f) << "z " << z;
+      EXPECT_FLOAT_EQ(y.weight, 5.0f) << "z " << z;
+      EXPECT_FLOAT_EQ(x.tsdf, -1.0f);
+      ++band;
+    } else if (sdf > -ip.truncation_m + 1e-4 || sdf < -3 * ip.truncation_m - 1e-4) {
+      EXPECT_EQ(x.tsdf, y.tsdf) << "z " << z;
+      EXPECT_EQ(x.weight, y.weight) << "z " << z;
+    }
+  }
+  EXPECT_GE(band, 3u);
+}
+
 namespace {
 /// A small deterministic generator of uniform numbers in [0, 1) (a linear congruential one).
 auto uniform01(std::uint32_t seed) {
@@ -417,12 +501,18 @@ TEST(CpuIntegrator, BlockLoopGivesThePerVoxelFunctionsResult) {
   // image and behind the camera. The grid's x size is not a multiple of 8 (partial rows).
   const VolumeGeometry g = oracle_grid();
   const std::vector<Frame> frames = oracle_frames();
-  for (const IntegrationParams& ip : {IntegrationParams{}, [] {
+  IntegrationParams limited;  // the band's weight limit, reached within the three frames
+  limited.behind_max_weight = 0.3f;
+  IntegrationParams limited_free = limited;
+  limited_free.behind_limit_free = true;
+  IntegrationParams unlimited;
+  unlimited.behind_max_weight = 0.0f;
+  for (const IntegrationParams& ip : {IntegrationParams{}, unlimited, [] {
                                         IntegrationParams p;
                                         p.front_trunc = 0;
                                         p.behind_trunc = 0;
                                         return p;
-                                      }()}) {
+                                      }(), limited, limited_free}) {
     auto integ = make_cpu_integrator(g, ip);
     for (const Frame& f : frames) ASSERT_GT(integ->integrate(f), 0u);
     const TsdfVolume& got = integ->volume();
