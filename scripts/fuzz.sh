@@ -48,7 +48,8 @@ while [[ $# -gt 0 ]]; do
 done
 
 ALL_TARGETS=(png_depth png_confidence exr_depth stray_odometry stray_camera_matrix record3d_metadata
-  seven_scenes_pose seven_scenes_intrinsics redwood_log redwood_intrinsics mesh_stl mesh_obj mesh_ply mesh_off volume_npy)
+  seven_scenes_pose seven_scenes_intrinsics redwood_log redwood_intrinsics polycam_camera scanner3d_frame jpeg_size
+  arkitscenes_pincam arkitscenes_traj mesh_stl mesh_obj mesh_ply mesh_off volume_npy)
 [[ ${#TARGETS[@]} -eq 0 ]] && TARGETS=("${ALL_TARGETS[@]}")
 
 if [[ $BUILD -eq 1 ]]; then
@@ -84,7 +85,8 @@ run_one() {
   local t=$1 bin="$BUILD_DIR/fuzz_$1" log="$LOGDIR/$1.log"
   local work="$BUILD_DIR/fuzz-corpus/$t" art="$BUILD_DIR/fuzz-artifacts/$t/"
   mkdir -p "$work" "$art"
-  local seeds=("$ROOT/fuzz/corpus/$t")
+  local seeds=()  # a target may have no committed seeds yet (it then starts from an empty input)
+  [[ -d "$ROOT/fuzz/corpus/$t" ]] && seeds+=("$ROOT/fuzz/corpus/$t")
   [[ -d "$ROOT/fuzz/regressions/$t" ]] && seeds+=("$ROOT/fuzz/regressions/$t")
   [[ -n $SHARED_SEEDS && -d "$SHARED_SEEDS/$t" ]] && seeds+=("$SHARED_SEEDS/$t")
   # 1. Replay: every kept regression and seed must run clean.

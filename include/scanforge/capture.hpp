@@ -8,6 +8,12 @@
 ///               camera-intrinsics.txt), frames directly in the folder or in seq-*/ subfolders
 ///   "redwood"   Redwood / Open3D RGB-D folders (depth/*.png mm, trajectory.log, optional
 ///               camera JSON with "intrinsic_matrix"; PrimeSense defaults otherwise)
+///   "polycam"   Polycam raw data (keyframes/depth/*.png mm, keyframes/confidence/*.png 0/127/255,
+///               keyframes/cameras/*.json, keyframes/corrected_cameras/ preferred)
+///   "scanner3d" 3D Scanner App "All Data" export (depth_NNNNN.png mm, conf_NNNNN.png,
+///               frame_NNNNN.json with intrinsics at the frame_NNNNN.jpg size)
+///   "arkitscenes" ARKitScenes (lowres_depth/*.png mm, confidence/, .pincam intrinsics,
+///               lowres_wide.traj world-to-camera poses, matched by timestamp)
 /// All poses are returned camera-to-world with CV camera axes. Frames whose pose cannot be
 /// used are skipped and counted by reason; they are never returned by next().
 #include <filesystem>
@@ -31,7 +37,8 @@ enum class SkipReason {
 const char* to_string(SkipReason r);
 
 struct CaptureInfo {
-  std::string layout;                 ///< "stray", "record3d", "7scenes" or "redwood"
+  std::string layout;                 ///< "stray", "record3d", "7scenes", "redwood", "polycam",
+                                      ///< "scanner3d" or "arkitscenes"
   std::filesystem::path root;
   std::size_t frames_listed = 0;      ///< depth frames found
   std::size_t frames_usable = 0;      ///< frames next() will return

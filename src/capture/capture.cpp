@@ -75,6 +75,15 @@ void finalize(CaptureData& d, const Limits& limits) {
 
   const double sx = d.source_width > 0 ? info.depth_width / d.source_width : 1.0;
   const double sy = d.source_height > 0 ? info.depth_height / d.source_height : 1.0;
+  // Depth maps are the image scaled down (256x192 from 1920x1440, 1024x768...): both axes by the
+  // same factor. Differing factors mean a rotated or mismatched image; 2% allows for sizes
+  // rounded to whole pixels.
+  if (!d.source_size_path.empty() && std::abs(sx / sy - 1.0) > 0.02)
+    throw Error(ErrorKind::invalid_input,
+                first->depth_path.string() + ": wrong image size: the depth map is " +
+                    size_text(info.depth_width, info.depth_height) + ", but the intrinsics refer to a " +
+                    size_text(int(d.source_width), int(d.source_height)) + " image (" + d.source_size_path.string() +
+                    ") of another aspect ratio: they cannot be rescaled to the depth map");
   for (ListedFrame& f : d.frames) {
     f.K.fx *= sx;
     f.K.cx *= sx;
@@ -84,6 +93,23 @@ void finalize(CaptureData& d, const Limits& limits) {
     f.K.height = info.depth_height;
   }
 }
+
+}  // namespace
+
+void note_source_size(CaptureData& d, int width, int height, const fs::path& from) {
+  if (d.source_size_path.empty()) {
+    d.source_width = width;
+    d.source_height = height;
+    d.source_size_path = from;
+  } else if (width != d.source_width || height != d.source_height) {
+    throw Error(ErrorKind::invalid_input,
+                from.string() + ": wrong image size: " + size_text(width, height) + ", but " +
+                    d.source_size_path.string() + " is " + size_text(int(d.source_width), int(d.source_height)) +
+                    ": one capture's frames must share one image size");
+  }
+}
+
+namespace {
 
 class FolderSource final : public CaptureSource {
  public:
@@ -175,6 +201,7 @@ struct FolderScan {
   bool depth_dir = false, depth_exr = false, depth_png = false, depth_npy = false;
   bool metadata_json = false, odometry_csv = false, camera_matrix_csv = false, confidence_dir = false;
   bool frames_7s = false, markers_7s = false;
+  bool polycam = false, arkitscenes = false, scanner3d = false;
 };
 
 bool ends_with(const std::string& s, std::string_view suffix) {
@@ -189,6 +216,16 @@ void scan_7s_dir(const fs::path& dir, FolderScan& s) {
     if (ends_with(n, ".depth.png")) s.frames_7s = true;
     if (ends_with(n, ".pose.txt") || ends_with(n, ".color.jpg") || ends_with(n, ".color.png")) s.markers_7s = true;
     if (s.frames_7s) return;
+  }
+}
+
+// 3D Scanner App exports keep depth_NNNNN.png and frame_NNNNN.json in the folder itself.
+void scan_scanner3d_dir(const fs::path& dir, FolderScan& s) {
+  std::error_code ec;
+  for (fs::directory_iterator it(dir, ec), end; !ec && it != end && !s.scanner3d; it.increment(ec)) {
+    const std::string n = it->path().filename().string();
+    s.scanner3d = (n.rfind("depth_", 0) == 0 && ends_with(n, ".png")) ||
+                  (n.rfind("frame_", 0) == 0 && ends_with(n, ".json"));
   }
 }
 
@@ -212,7 +249,10 @@ FolderScan scan_folder(const fs::path& folder) {
       if (s.depth_exr && s.depth_png) break;
     }
   }
+  s.polycam = fs::is_directory(folder / "keyframes", ec);
+  s.arkitscenes = fs::is_directory(folder / "lowres_depth", ec) || exists("lowres_wide.traj");
   scan_7s_dir(folder, s);
+  scan_scanner3d_dir(folder, s);
   for (fs::directory_iterator it(folder, ec), end; !ec && it != end && !s.frames_7s; it.increment(ec)) {
     std::error_code ec2;
     if (it->path().filename().string().rfind("seq-", 0) == 0 && it->is_directory(ec2)) {
@@ -235,12 +275,22 @@ std::unique_ptr<CaptureSource> open_capture(const std::filesystem::path& folder,
   if (!fs::is_directory(folder, ec))
     throw Error(ErrorKind::invalid_input,
                 folder.string() + ": not a folder: expected the folder a capture app exported (Stray Scanner, "
-                                  "Record3D EXR export, 7-Scenes/3DMatch)");
+                                  "Record3D EXR export, 7-Scenes/3DMatch, Redwood, Polycam, 3D Scanner App, ARKitScenes)");
   const Limits& limits = options.limits;
   const FolderScan s = scan_folder(folder);
 
   CaptureData d;
-  if (s.depth_exr || (s.metadata_json && !s.odometry_csv && !s.camera_matrix_csv)) {
+  // Polycam (keyframes/), ARKitScenes (lowres_depth/, lowres_wide.traj) and 3D Scanner App
+  // (depth_*.png, frame_*.json) are told apart by names no other layout uses, and come first:
+  // ARKitScenes' own confidence/ folder would otherwise read as a Stray capture. A folder that
+  // also has depth/ is left to the older rules (and keeps their messages).
+  if (s.polycam && !s.depth_dir) {
+    d = open_polycam(folder, limits);
+  } else if (s.arkitscenes && !s.depth_dir) {
+    d = open_arkitscenes(folder, limits);
+  } else if (s.scanner3d && !s.depth_dir) {
+    d = open_scanner3d(folder, limits);
+  } else if (s.depth_exr || (s.metadata_json && !s.odometry_csv && !s.camera_matrix_csv)) {
     d = open_record3d(folder, limits);
   } else if (s.odometry_csv || s.camera_matrix_csv || s.confidence_dir) {
     d = open_stray(folder, limits);
@@ -253,8 +303,9 @@ std::unique_ptr<CaptureSource> open_capture(const std::filesystem::path& folder,
   } else {
     throw Error(ErrorKind::invalid_input,
                 folder.string() + ": unknown capture layout: expected Stray Scanner (depth/ + odometry.csv), "
-                                  "Record3D (depth/*.exr + metadata.json), 7-Scenes/3DMatch (frame-*.depth.png) or Redwood "
-                                  "(depth/*.png + trajectory.log)");
+                                  "Record3D (depth/*.exr + metadata.json), 7-Scenes/3DMatch (frame-*.depth.png), Redwood "
+                                  "(depth/*.png + trajectory.log), Polycam (keyframes/), 3D Scanner App (depth_*.png + "
+                                  "frame_*.json) or ARKitScenes (lowres_depth/ + lowres_wide.traj)");
   }
   finalize(d, limits);
   return std::make_unique<FolderSource>(std::move(d), options);

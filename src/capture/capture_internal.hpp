@@ -47,8 +47,25 @@ struct CaptureData {
   /// Depth size stated by metadata (Record3D "dw"/"dh"), checked against the images.
   std::optional<std::pair<int, int>> metadata_depth_size;
   fs::path metadata_path;
+  /// File whose image the intrinsics refer to (set by note_source_size): finalize() then also
+  /// refuses a depth map whose aspect ratio differs from that image's (a rotated or mismatched
+  /// image cannot be rescaled to the depth map).
+  fs::path source_size_path;
   std::vector<ListedFrame> frames;   ///< every listed frame, in capture order
 };
+
+/// A new capture of `layout` rooted at `folder` with uint16-millimetre PNG depth; `world_up` when
+/// the source's world is gravity aligned.
+CaptureData png_capture(const char* layout, const fs::path& folder, std::optional<Vec3d> world_up);
+/// The frame of depth map `depth`, numbered `id` and named `name`; `confidence` is attached (and the capture marked
+/// as having confidence) when that file exists.
+ListedFrame listed_frame(CaptureData& d, long long id, const fs::path& depth, std::string name,
+                         const fs::path& confidence);
+
+/// Records the image size (pixels) that a frame's intrinsics refer to, as stated by `from`. The
+/// first call sets d.source_width/height; a later frame stating another size is an error naming
+/// both files (one capture, one image size).
+void note_source_size(CaptureData& d, int width, int height, const fs::path& from);
 
 // ---- layouts (each returns frames with poses parsed and per-frame skips set) ----
 CaptureData open_stray(const fs::path& folder, const Limits& limits);
@@ -58,6 +75,12 @@ CaptureData open_7scenes(const fs::path& folder, const Limits& limits);
 /// the folder has one (trajectory.log, else the only .log that is not odometry.log).
 std::optional<fs::path> find_redwood_log(const fs::path& folder);
 CaptureData open_redwood(const fs::path& folder, const fs::path& log_path, const Limits& limits);
+/// Polycam raw data (keyframes/depth, keyframes/confidence, keyframes/[corrected_]cameras).
+CaptureData open_polycam(const fs::path& folder, const Limits& limits);
+/// 3D Scanner App "All Data" export (depth_NNNNN.png, conf_NNNNN.png, frame_NNNNN.json/.jpg).
+CaptureData open_scanner3d(const fs::path& folder, const Limits& limits);
+/// ARKitScenes video folder (lowres_depth/, confidence/, lowres_wide_intrinsics/, lowres_wide.traj).
+CaptureData open_arkitscenes(const fs::path& folder, const Limits& limits);
 
 // ---- poses ----
 struct PoseResult {
@@ -70,6 +93,8 @@ PoseResult pose_from_quaternion(double qx, double qy, double qz, double qw, doub
 PoseResult pose_from_matrix(const double m[16]);
 /// Rotation matrix for the GL->CV camera flip: T_cv = T_gl * diag(1, -1, -1, 1).
 Rigid3d gl_to_cv(const Rigid3d& T_world_camera_gl);
+/// pose_from_matrix of a row-major 4x4 c2w with GL camera axes, returned with CV axes.
+PoseResult pose_from_gl_matrix(const double m[16]);
 /// Marks the leading tracking-not-started run (see SkipReason::tracking_not_started).
 void mark_tracking_not_started(std::vector<ListedFrame>& frames);
 
@@ -129,6 +154,44 @@ struct RedwoodIntrinsics {
   int width = 0, height = 0;
 };
 RedwoodIntrinsics parse_redwood_intrinsics_text(std::string_view text, const fs::path& path, const Limits& limits);
+
+/// One camera JSON (Polycam keyframes/cameras/<us>.json, 3D Scanner App frame_NNNNN.json):
+/// intrinsics at the image size (width/height 0 = the file does not say), the pose already
+/// converted to a c2w with CV camera axes (or its skip reason).
+struct CameraJson {
+  CameraIntrinsics K;
+  int width = 0, height = 0;
+  PoseResult pose;
+  double timestamp_s = std::numeric_limits<double>::quiet_NaN();
+};
+/// Sets a frame's intrinsics, pose (or skip reason) and, when the file states it, timestamp.
+void apply_camera(ListedFrame& f, const CameraJson& cam);
+/// Polycam camera JSON: fx, fy, cx, cy, width, height and t_00 .. t_23 (row-major 3x4 c2w, GL axes).
+CameraJson parse_polycam_camera_text(std::string_view text, const fs::path& path, const Limits& limits);
+/// 3D Scanner App frame JSON: "intrinsics" (9 numbers, row-major, at the JPG size) and
+/// "cameraPoseARFrame" (16 numbers, row-major 4x4 c2w, GL axes); optional "time" (seconds).
+CameraJson parse_scanner3d_frame_text(std::string_view text, const fs::path& path, const Limits& limits);
+/// Width and height of a JPEG from its frame header (SOFn), without decoding it. nullopt when
+/// `bytes` ends before the frame header and `whole_file` is false (read more and call again).
+std::optional<std::pair<int, int>> parse_jpeg_size(std::string_view bytes, const fs::path& path, bool whole_file,
+                                                   const Limits& limits);
+/// The same, reading only as much of the file as the headers before the frame header need.
+std::pair<int, int> read_jpeg_size(const fs::path& path, const Limits& limits);
+
+/// ARKitScenes .pincam: one line "w h fx fy cx cy".
+struct Pincam {
+  CameraIntrinsics K;
+  int width = 0, height = 0;
+};
+Pincam parse_pincam_text(std::string_view text, const fs::path& path, const Limits& limits);
+/// ARKitScenes lowres_wide.traj: per line "ts rx ry rz tx ty tz", an axis-angle world-to-camera
+/// transform in CV axes; returned inverted (c2w), sorted by timestamp.
+struct TrajPose {
+  double timestamp_s = 0;
+  std::size_t line = 0;
+  PoseResult pose;  ///< c2w, CV axes
+};
+std::vector<TrajPose> parse_arkit_traj_text(std::string_view text, const fs::path& path, const Limits& limits);
 
 /// Message prefix "PATH:LINE: ".
 std::string at_line(const fs::path& path, std::size_t line);

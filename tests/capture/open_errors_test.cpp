@@ -21,7 +21,8 @@ TEST(OpenCapture, UnknownLayoutListsWhatIsSupported) {
   sftest::TempDir dir("sf-open");
   const std::string expected =
       ": unknown capture layout: expected Stray Scanner (depth/ + odometry.csv), Record3D (depth/*.exr + "
-      "metadata.json), 7-Scenes/3DMatch (frame-*.depth.png) or Redwood (depth/*.png + trajectory.log)";
+      "metadata.json), 7-Scenes/3DMatch (frame-*.depth.png), Redwood (depth/*.png + trajectory.log), Polycam "
+      "(keyframes/), 3D Scanner App (depth_*.png + frame_*.json) or ARKitScenes (lowres_depth/ + lowres_wide.traj)";
   expect_error([&] { open_capture(dir.path()); }, ErrorKind::invalid_input, {dir.path().string() + expected});
   // A Redwood folder (depth/*.png + color/ + trajectory.log) is read as one now; a trajectory
   // cut inside its first entry is reported as such, naming the file and the line.
