@@ -275,15 +275,29 @@ TEST(CpuIntegrator, CarvesBlocksSeenEntirelyEmpty) {
 // The occupied band behind the surface: voxels between mu and (1 + behind_trunc) mu behind a
 // measured plane take -1 at behind_weight times the pixel weight; voxels further behind stay
 // untouched, and the truncation band itself is unchanged.
-TEST(CpuIntegrator, OccupiedBandBehindTheSurface) {
+namespace {
+/// A 16 x 16 x 80 column of 2.5 mm voxels along the optical axis from z = 0.3 m, and settings
+/// with a 1 cm truncation and an occupied band of 2 truncations at weight 0.25: for the
+/// occupied-band tests on a plane at 0.45 m.
+VolumeGeometry band_column() {
   VolumeGeometry g = small_grid();
   g.nx = g.ny = 16;
   g.origin_m = {-0.0375, -0.0375, 0.3};
   g.nz = 80;
+  return g;
+}
+IntegrationParams band_params() {
   IntegrationParams ip;
   ip.truncation_m = 0.01;
   ip.behind_trunc = 2.0;
   ip.behind_weight = 0.25f;
+  return ip;
+}
+}  // namespace
+
+TEST(CpuIntegrator, OccupiedBandBehindTheSurface) {
+  const VolumeGeometry g = band_column();
+  const IntegrationParams ip = band_params();
   IntegrationParams plain = ip;
   plain.behind_weight = 0;
   const float D = 0.45f;
@@ -358,14 +372,8 @@ TEST(TsdfUpdate, OccupiedBandWeightLimit) {
 // Through the integrator and the options: twenty frames of a plane give the band's voxels the
 // limit's weight (2), not 20 x 0.25 = 5, and leave every other voxel as without the limit.
 TEST(CpuIntegrator, OccupiedBandWeightLimitOverManyFrames) {
-  VolumeGeometry g = small_grid();
-  g.nx = g.ny = 16;
-  g.origin_m = {-0.0375, -0.0375, 0.3};
-  g.nz = 80;
-  IntegrationParams plain;
-  plain.truncation_m = 0.01;
-  plain.behind_trunc = 2.0;
-  plain.behind_weight = 0.25f;
+  const VolumeGeometry g = band_column();
+  IntegrationParams plain = band_params();
   plain.behind_max_weight = 0.0f;  // no limit
   IntegrationParams ip = plain;
   ip.behind_max_weight = 2.0f;
