@@ -142,10 +142,7 @@ RedwoodIntrinsics parse_redwood_intrinsics_text(std::string_view text, const fs:
 }
 
 CaptureData open_redwood(const fs::path& folder, const fs::path& log_path, const Limits& limits) {
-  CaptureData d;
-  d.info.layout = "redwood";
-  d.info.root = folder;
-  d.format = DepthFormat::png_u16_mm;
+  CaptureData d = png_capture("redwood", folder, std::nullopt);
 
   const auto depth = list_numbered(folder / "depth", "", ".png", limits, 0, folder);
   if (depth.empty()) throw_no_depth(folder);

@@ -58,10 +58,7 @@ CameraIntrinsics parse_intrinsics(const fs::path& path, const Limits& limits) {
 }  // namespace
 
 CaptureData open_7scenes(const fs::path& folder, const Limits& limits) {
-  CaptureData d;
-  d.info.layout = "7scenes";
-  d.info.root = folder;
-  d.format = DepthFormat::png_u16_mm;
+  CaptureData d = png_capture("7scenes", folder, std::nullopt);
   d.png_65535_invalid = true;
   d.source_width = 0;  // intrinsics are at the depth resolution
 

@@ -152,11 +152,7 @@ double round_to_16(double v) { return std::max(16.0, 16.0 * std::round(v / 16.0)
 }  // namespace
 
 CaptureData open_stray(const fs::path& folder, const Limits& limits) {
-  CaptureData d;
-  d.info.layout = "stray";
-  d.info.root = folder;
-  d.info.world_up = Vec3d{0, 1, 0};
-  d.format = DepthFormat::png_u16_mm;
+  CaptureData d = png_capture("stray", folder, Vec3d{0, 1, 0});
 
   const fs::path depth_dir = folder / "depth";
   std::error_code ec;

@@ -107,9 +107,13 @@ MeshCheckReport check_mesh(const Mesh& mesh) {
   // with a repeated index adds nothing to either.)
   std::vector<std::uint8_t> topo(F, 0);  // triangle has three distinct indices
   std::vector<std::uint8_t> referenced(V, 0);
-  auto twice_area_of = [&](const std::array<std::uint32_t, 3>& tri) {
+  /// Twice the area and the signed volume (against the origin) of a triangle, in double.
+  struct TriMeasure {
+    double twice_area, volume;
+  };
+  auto measure = [&](const std::array<std::uint32_t, 3>& tri) {
     const Vec3d a = pos(tri[0]), b = pos(tri[1]), c = pos(tri[2]);
-    return norm(cross(b - a, c - a));
+    return TriMeasure{norm(cross(b - a, c - a)), dot(a, cross(b, c)) / 6.0};
   };
   for (std::size_t t = 0; t < F; ++t) {
     const auto& tri = mesh.triangles[t];
@@ -119,7 +123,7 @@ MeshCheckReport check_mesh(const Mesh& mesh) {
       continue;
     }
     topo[t] = 1;
-    if (!(twice_area_of(tri) > 0.0)) ++r.degenerate_triangles;  // zero, or NaN from bad coordinates
+    if (!(measure(tri).twice_area > 0.0)) ++r.degenerate_triangles;  // zero, or NaN from bad coordinates
   }
   for (std::size_t v = 0; v < V; ++v)
     if (!referenced[v]) ++r.unreferenced_vertices;
@@ -253,13 +257,12 @@ MeshCheckReport check_mesh(const Mesh& mesh) {
       std::uint32_t c = comp_of_root[root];
       comp_of_tri[t] = c;
       comps[c].triangles += 1;
-      const auto& tri = mesh.triangles[t];
-      const Vec3d a = pos(tri[0]), b = pos(tri[1]), cc = pos(tri[2]);
-      const double area = 0.5 * norm(cross(b - a, cc - a)), volume = dot(a, cross(b, cc)) / 6.0;
+      const TriMeasure m = measure(mesh.triangles[t]);
+      const double area = 0.5 * m.twice_area;
       comps[c].area += area;
-      comps[c].volume += volume;
+      comps[c].volume += m.volume;
       r.area += area;
-      r.volume += volume;
+      r.volume += m.volume;
     }
   }
   for_each_edge([&](std::size_t i, std::size_t j) {
