@@ -171,6 +171,24 @@ inline void row_masks(const Voxel* row, int n, bool all_observed, float min_weig
   inside = mi;
 }
 
+/// dv[i] = clamp_tsdf(row[i].tsdf) for a full row of 8 voxels: with SSE2, four loads, two
+/// shuffles and the same max / min as clamp_tsdf (NaN and -0 pass through as there).
+inline void clamp_row8(const Voxel* row, float* dv) {
+#if defined(__SSE2__)
+  const float* f = &row[0].tsdf;
+  const __m128 lo = _mm_set1_ps(-1.0f), hi = _mm_set1_ps(1.0f);
+  for (int h = 0; h < 2; ++h) {
+    const __m128 a = _mm_loadu_ps(f + 8 * h), b = _mm_loadu_ps(f + 8 * h + 4);
+    const __m128 t = _mm_shuffle_ps(a, b, _MM_SHUFFLE(2, 0, 2, 0));
+    // max_ps(x, y) = x > y ? x : y and min_ps(x, y) = x < y ? x : y: std::max(t, -1) and
+    // std::min(m, 1) operand for operand.
+    _mm_storeu_ps(dv + 4 * h, _mm_min_ps(hi, _mm_max_ps(lo, t)));
+  }
+#else
+  for (int i = 0; i < kB; ++i) dv[i] = clamp_tsdf(row[i].tsdf);
+#endif
+}
+
 template <class Body>
 void parallel_blocks(std::size_t n, const Body& body) {
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n), [&](const tbb::blocked_range<std::size_t>& r) {
@@ -640,6 +658,11 @@ void FilledField::gather_box(int x0, int y0, int z0, int sx, int sy, int sz, flo
           }
           case BlockKind::observed:
             rows([&](float* dv, std::uint8_t* du, const Voxel* row, int, int) {
+              if (w == kB) {
+                clamp_row8(row, dv);
+                std::fill_n(du, kB, std::uint8_t(0));
+                return;
+              }
               for (int i = 0; i < w; ++i) {
                 dv[i] = clamp_tsdf(row[i].tsdf);
                 du[i] = 0;

@@ -64,6 +64,7 @@
 #include "extract/mc_blocks.hpp"
 #include "extract/mc_cell.hpp"
 #include "scanforge/error.hpp"
+#include "util/uninit_vector.hpp"
 
 namespace scanforge {
 namespace {
@@ -95,10 +96,11 @@ constexpr std::size_t kChunkBlocks = 8;
 
 /// The surface of a chunk of consecutive active blocks, block after block, before the scan:
 /// triangle corners are block-local vertex indices or foreign references (encode_foreign).
+/// Grown block after block and written in full by the emission (no zero-fill on growth).
 struct ChunkSurface {
-  std::vector<float> pos, nrm;
-  std::vector<std::uint8_t> flags;
-  std::vector<std::uint32_t> tris;
+  util::UninitVector<float> pos, nrm;
+  util::UninitVector<std::uint8_t> flags;
+  util::UninitVector<std::uint32_t> tris;
 };
 
 /// A triangle corner on the vertex owned on `axis` by low-face cell `fc` of the block
