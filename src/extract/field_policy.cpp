@@ -416,13 +416,20 @@ FilledField::FilledField(const TsdfVolume& volume, float min_weight)
     grid_.extents(b, x0, y0, z0, x1, y1, z1);
     const int bi = x0 / kB, bj = y0 / kB, bk = z0 / kB;
     const std::size_t sy = std::size_t(bxn), sz = std::size_t(bxn) * std::size_t(byn);
+    // A face between two voxels of all-unobserved blocks never votes: such a block needs only
+    // the rows on its sides that face other blocks (all of them along x, the end voxels).
+    bool side_member[6] = {false, false, false, false, false, false};  // -x, +x, -y, +y, -z, +z
     if (kind == 1) {
-      // Inside a region of all-unobserved blocks no face votes.
       auto member_block = [&](bool in_grid, std::size_t c) { return in_grid && unobserved_.kind(c) == 1; };
-      if (member_block(bi > 0, b - 1) && member_block(bi + 1 < bxn, b + 1) && member_block(bj > 0, b - sy) &&
-          member_block(bj + 1 < byn, b + sy) && member_block(bk > 0, b - sz) && member_block(bk + 1 < bzn, b + sz))
-        return;
+      side_member[0] = member_block(bi > 0, b - 1);
+      side_member[1] = member_block(bi + 1 < bxn, b + 1);
+      side_member[2] = member_block(bj > 0, b - sy);
+      side_member[3] = member_block(bj + 1 < byn, b + sy);
+      side_member[4] = member_block(bk > 0, b - sz);
+      side_member[5] = member_block(bk + 1 < bzn, b + sz);
+      if (std::all_of(side_member, side_member + 6, [](bool m) { return m; })) return;
     }
+    const bool x_quiet = side_member[0] && side_member[1];
     const std::uint32_t base = unobserved_.node_begin(b);
     const bool one_node = unobserved_.node_end(b) - base == 1;
     const std::uint16_t* labels = kind == 2 ? unobserved_.labels(b) : nullptr;
@@ -451,6 +458,9 @@ FilledField::FilledField(const TsdfVolume& volume, float min_weight)
         const int r = ly + kB * lz;
         const unsigned m = member_rows[64 * b + r];
         if (!m) continue;
+        if (x_quiet && (ly > 0 || side_member[2]) && (ly + 1 < ey || side_member[3]) && (lz > 0 || side_member[4]) &&
+            (lz + 1 < ez || side_member[5]))
+          continue;  // kind 1: every face of this row is shared with a member voxel
         // Along x: the row with its neighbours' end voxels, bit p for voxel x0 + p - 1.
         const Row left = row_at(bi > 0, b - 1, r), right = row_at(x1 < nx, b + 1, r);
         const unsigned em = (m << 1) | ((left.member >> 7) & 1u) | ((right.member & 1u) << (ex + 1));
