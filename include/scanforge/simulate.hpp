@@ -25,7 +25,9 @@ struct SimulateOptions {
   std::uint64_t seed = 1;        ///< deterministic for a seed
   bool table = true;             ///< a table plane under the object
   int width = 256, height = 192; ///< depth resolution (ARKit sceneDepth)
-  double orbit_radius_m = 0;     ///< 0 = chosen from the size (30-60 cm for 10-50 cm objects)
+  /// Camera-to-object-centre distance, kept at every height; 0 = chosen from the size (30-60 cm
+  /// for 10-50 cm objects, more when the steepest turn would otherwise pass over the object).
+  double orbit_radius_m = 0;
   double noise_scale = 1.0;      ///< multiplies the range-dependent depth noise (0 = none)
   NoiseProfile noise_profile = NoiseProfile::measured;
   /// Pose error of the written trajectory (depth is rendered from the true poses): 0 = exact

@@ -198,17 +198,25 @@ SimulateReport simulate_capture(const Mesh& mesh, const fs::path& out_dir, const
   sim::Scene scene = sim::place_on_table(mesh, sp);
   const Box3d& box = scene.object_box_world;
 
-  // The orbit: 30-60 cm for 10-50 cm objects, always outside the object's footprint.
+  // The orbit: the camera 30-60 cm from the object's centre for 10-50 cm objects (at every
+  // height: the radius is the camera's distance, see sim::OrbitParams), and always outside the
+  // object's footprint, which the steepest turn (its viewing angle plus the swing) comes
+  // closest to.
   const Vec3d ext = box.size();
   const double half_diag_xz = 0.5 * std::hypot(ext.x, ext.z);
+  const sim::OrbitParams defaults;
+  double steepest_deg = defaults.pitch_deg;
+  if (!options.pitch_deg.empty()) steepest_deg = *std::max_element(options.pitch_deg.begin(), options.pitch_deg.end());
+  const double horizontal_share = std::cos(std::min(89.0, steepest_deg + defaults.pitch_swing_deg) * (3.14159265358979323846 / 180));  // degrees to radians
   double radius = options.orbit_radius_m;
   if (radius == 0) {
     radius = std::clamp(0.3 + options.size_m, 0.3, 0.6);
-    radius = std::max(radius, half_diag_xz + 0.25);
-  } else if (radius < half_diag_xz + 0.05) {
-    bad_option(fmt::format("orbit radius {} m would put the camera inside or against the object (its "
-                           "footprint reaches {:.3f} m from the centre); give at least {:.3f} m or 0",
-                           radius, half_diag_xz, half_diag_xz + 0.05));
+    radius = std::max(radius, (half_diag_xz + 0.25) / horizontal_share);
+  } else if (radius * horizontal_share < half_diag_xz + 0.05) {
+    bad_option(fmt::format("orbit radius {} m would put the camera inside or against the object at the "
+                           "steepest viewing angle ({:g} degrees: the object's footprint reaches {:.3f} m from "
+                           "the centre); give at least {:.3f} m or 0",
+                           radius, steepest_deg, half_diag_xz, (half_diag_xz + 0.05) / horizontal_share));
   }
   sim::OrbitParams orbit;
   orbit.target_world = (box.min + box.max) * 0.5;

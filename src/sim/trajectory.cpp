@@ -114,9 +114,11 @@ std::vector<CameraPose> orbit_trajectory(const OrbitParams& p) {
       ring_pitch += smooth * (rings[std::size_t(ring + 1)] - ring_pitch);
     }
     const double pitch = (ring_pitch + p.pitch_swing_deg * std::sin(theta + pitch_phase)) * deg;
-    const double radius = p.radius_m * (1 + p.radius_swing * std::sin(2 * theta + radius_phase));
-    Vec3d eye = p.target_world + Vec3d{radius * std::sin(theta), radius * std::tan(pitch),
-                                       radius * std::cos(theta)};
+    // The distance to the target, not its horizontal part, is what a hand holds: a higher turn
+    // moves the phone up and in, at the same arm's length.
+    const double dist = p.radius_m * (1 + p.radius_swing * std::sin(2 * theta + radius_phase));
+    const double horiz = dist * std::cos(pitch);
+    Vec3d eye = p.target_world + Vec3d{horiz * std::sin(theta), dist * std::sin(pitch), horiz * std::cos(theta)};
     eye = eye + Vec3d{tremor[0].eval(t, p.tremor_position_m), tremor[1].eval(t, p.tremor_position_m),
                       tremor[2].eval(t, p.tremor_position_m)};
     Rigid3d T = look_at_cv(eye, p.target_world);

@@ -17,9 +17,11 @@ struct CameraPose {
 /// A hand-held orbit around a target: one full turn at a steady rate, the camera held a
 /// little above the target looking down at it, with a slow swing of height and distance and a
 /// small smooth tremor (a few millimetres, about a degree), all deterministic for the seed.
+/// The camera keeps its distance to the target whatever the viewing angle (arm's length), so
+/// a steeper turn is higher and closer to the axis, not farther away.
 struct OrbitParams {
   Vec3d target_world;                ///< the point the camera aims at (metres, world)
-  double radius_m = 0.5;             ///< mean horizontal distance from the target's vertical axis
+  double radius_m = 0.5;             ///< mean distance from the camera to the target (metres)
   int frames = 150;                  ///< poses over one full orbit (the last is not the first again)
   double rate_hz = 10;               ///< pose rate
   double start_time_s = 100.0;       ///< timestamp of the first pose

@@ -131,7 +131,7 @@ TEST(Trajectory, HandHeldOrbitAroundTheTarget) {
       for (int b = 0; b < 3; ++b) EXPECT_NEAR(RtR.m[a][b], a == b ? 1.0 : 0.0, 1e-12);
     const Vec3d rel = p.target_world - T.t;
     const double horiz = std::hypot(rel.x, rel.z);
-    EXPECT_NEAR(horiz, 0.5, 0.5 * 0.04);
+    EXPECT_NEAR(norm(rel), 0.5, 0.5 * 0.04);  // the radius is the camera's distance
     const double pitch_deg = std::atan2(-rel.y, horiz) * 180 / kPi;  // looking down
     EXPECT_GE(pitch_deg, 20);
     EXPECT_LE(pitch_deg, 35);
@@ -150,6 +150,39 @@ TEST(Trajectory, HandHeldOrbitAroundTheTarget) {
   // Smooth: consecutive positions differ by about the orbit step (2 pi r / 150 ~ 2.1 cm).
   for (std::size_t i = 1; i < poses.size(); ++i)
     EXPECT_LT(norm(poses[i].T_world_camera.t - poses[i - 1].T_world_camera.t), 0.03);
+}
+
+TEST(Trajectory, SteeperTurnsKeepTheDistance) {
+  // Two heights: the second turn looks down more steeply from the same arm's length, so the
+  // camera is higher and nearer the axis, never farther from the target.
+  sim::OrbitParams p;
+  p.target_world = {0, 0.85, 0};
+  p.radius_m = 0.45;
+  p.frames = 200;
+  p.ring_pitch_deg = {15, 50};
+  const auto poses = sim::orbit_trajectory(p);
+  double height[2] = {0, 0}, horiz[2] = {0, 0};
+  int n[2] = {0, 0};
+  for (std::size_t i = 0; i < poses.size(); ++i) {
+    const Vec3d rel = poses[i].T_world_camera.t - p.target_world;
+    EXPECT_NEAR(norm(rel), 0.45, 0.45 * 0.04) << "pose " << i;
+    const double q = double(i) / double(poses.size()) * 2;  // turns done
+    const double frac = q - std::floor(q);
+    if (frac > 0.1 && frac < 0.8) {  // away from the move between the turns
+      const int ring = int(q);
+      height[ring] += rel.y;
+      horiz[ring] += std::hypot(rel.x, rel.z);
+      ++n[ring];
+    }
+  }
+  ASSERT_GT(n[0], 50);
+  ASSERT_GT(n[1], 50);
+  // Mean height and horizontal distance of each turn: 0.45 (sin, cos) of its angle, within the
+  // swing of the angle (4 degrees) and of the distance (3 %).
+  EXPECT_NEAR(height[0] / n[0], 0.45 * std::sin(15 * kPi / 180), 0.02);
+  EXPECT_NEAR(height[1] / n[1], 0.45 * std::sin(50 * kPi / 180), 0.03);
+  EXPECT_NEAR(horiz[0] / n[0], 0.45 * std::cos(15 * kPi / 180), 0.02);
+  EXPECT_NEAR(horiz[1] / n[1], 0.45 * std::cos(50 * kPi / 180), 0.03);
 }
 
 TEST(Trajectory, DeterministicPerSeed) {
