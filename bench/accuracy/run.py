@@ -11,11 +11,13 @@ settings (`scanforge reconstruct --box SUGGESTED_BOX --world-frame`), fuses the 
 capture with Open3D's TSDF (same voxel size and truncation, in the same run) and measures both
 against the ground truth with `scanforge compare` (clip box: 3 mm above the table, so neither
 the cut base nor the table contact is judged; completeness over the visible part of the truth).
+It repeats that on a second capture of the same 150 frames spread over two turns at two
+heights (`simulate --pitch 15,40`, as scanning apps guide users), the "two heights" section.
 The full run adds a sweep of voxel size (1, 2, 4 mm) and frame count (30, 60, 150, 300) and
 one row per lever (each option of `reconstruct` switched against the default).
 
 Writes OUT/results.json and OUT/RESULTS.md (the section for BENCHMARKS.md). --quick runs the
-three objects at the defaults plus Open3D only, with fewer comparison samples (for checking).
+three objects at the defaults and with two heights, plus Open3D, with fewer comparison samples (for checking).
 Installs python3-open3d and python3-numpy (Debian's, apt-get) when they are missing; without
 them (no root) the Open3D rows are marked "not run".
 """
@@ -38,6 +40,7 @@ OBJECTS = [
     ("fertility", os.path.join(SHARED, "fertility.off"), 0.25),
 ]
 TARGETS = {"mean_mm": 1.0, "p95_mm": 3.0, "completeness2": 0.95}
+TWO_HEIGHTS = "15,40"  # degrees below horizontal of the two turns of the "two heights" section
 SEED = 11  # not the seed of any test or of the quickstart: scans the defaults were not tuned on
 
 # Levers: options of `reconstruct`, each run against the default (its measured effect).
@@ -82,16 +85,19 @@ class Bench:
         self.samples = 60000 if args.quick else 200000
         self.captures = {}
 
-    def capture(self, name, mesh, size, frames, pose_noise=0.0):
-        key = (name, frames, pose_noise)
+    def capture(self, name, mesh, size, frames, pose_noise=0.0, pitch=""):
+        key = (name, frames, pose_noise, pitch)
         if key in self.captures:
             return self.captures[key]
-        d = os.path.join(self.out, f"cap-{name}-{frames}" + (f"-pose{pose_noise:g}" if pose_noise else ""))
+        d = os.path.join(self.out, f"cap-{name}-{frames}" + (f"-pose{pose_noise:g}" if pose_noise else "")
+                         + (f"-pitch{pitch.replace(',', '-')}" if pitch else ""))
         if os.path.exists(d):
             shutil.rmtree(d)
         cmd = [self.cli, "simulate", mesh, "-o", d, "--size", str(size), "--frames", str(frames), "--seed", str(SEED)]
         if pose_noise:
             cmd += ["--pose-noise", str(pose_noise)]
+        if pitch:
+            cmd += ["--pitch", pitch]
         run(cmd, self.log)
         with open(os.path.join(d, "scanforge_sim.json")) as f:
             meta = json.load(f)
@@ -230,6 +236,15 @@ def main():
         for conf, label in variants:
             om, osecs, err = b.open3d(cap, meta, f"{name}-c{conf}", min_conf=conf)
             record("defaults", name, label, summarise(b.compare(om, cap, meta)) if om else None, osecs, err)
+        # The same 150 frames spread over two turns at two heights (simulate --pitch), as scanning
+        # apps ask for: surfaces that one turn never sees (undersides, the insides of loops).
+        hcap, hmeta = b.capture(name, path, size, 150, pitch=TWO_HEIGHTS)
+        mesh, secs, _ = b.scanforge(hcap, hmeta, f"{name}-heights")
+        record("two heights", name, f"ScanForge, defaults, --pitch {TWO_HEIGHTS}", summarise(b.compare(mesh, hcap, hmeta)),
+               secs, b.topology(mesh))
+        om, osecs, err = b.open3d(hcap, hmeta, f"{name}-heights")
+        record("two heights", name, "Open3D, confidence >= medium",
+               summarise(b.compare(om, hcap, hmeta)) if om else None, osecs, err)
         if args.quick:
             continue
         for voxel in (0.001, 0.004):
@@ -277,6 +292,33 @@ def machine():
     return f"{cpu}, {os.cpu_count()} logical CPUs (shared), {platform.system()} {platform.release()}"
 
 
+def targets_table(res, sec, title):
+    """The target check of one section's rows (markdown lines)."""
+    out = [f"\n### Targets {title}\n"]
+    out.append("| object | accuracy mean <= 1 mm | completeness mean <= 1 mm | accuracy p95 <= 3 mm | observed accuracy "
+               "p95 <= 3 mm | completeness p95 <= 3 mm | completeness @2mm >= 95 % | lower mean error than every "
+               "Open3D run |\n|---|---|---|---|---|---|---|---|")
+    for o in dict.fromkeys(r["object"] for r in res["rows"]):
+        d = [r for r in res["rows"] if r["object"] == o and r["section"] == sec]
+        sf = next((r for r in d if r["run"].startswith("ScanForge") and "mean_mm" in r), None)
+        o3 = [r for r in d if r["run"].startswith("Open3D") and "mean_mm" in r]
+        if not sf:
+            continue
+        def c(ok, v, fmt):
+            return ("yes " if ok else "**no** ") + fmt.format(v)
+        best = min(o3, key=lambda r: r["mean_mm"]) if o3 else None
+        cells = [c(sf["acc_mean_mm"] <= 1.0, sf["acc_mean_mm"], "({:.2f})"),
+                 c(sf["comp_mean_mm"] <= 1.0, sf["comp_mean_mm"], "({:.2f})"),
+                 c(sf["acc_p95_mm"] <= 3.0, sf["acc_p95_mm"], "({:.2f})"),
+                 c(sf["obs_p95_mm"] <= 3.0, sf["obs_p95_mm"], "({:.2f})"),
+                 c(sf["comp_p95_mm"] <= 3.0, sf["comp_p95_mm"], "({:.2f})"),
+                 c(sf["completeness2"] >= 0.95, 100 * sf["completeness2"], "({:.1f} %)"),
+                 (("yes " if sf["mean_mm"] < best["mean_mm"] else "**no** ")
+                  + f"(Open3D best {best['mean_mm']:.2f} vs {sf['mean_mm']:.2f}) " if best else "Open3D not run")]
+        out.append(f"| {o} | " + " | ".join(cells) + " |")
+    return out
+
+
 def render(res, md):
     out = [f"## Accuracy (simulated iPhone LiDAR orbits with ground truth)\n",
            f"`/usr/bin/python3 bench/accuracy/run.py{' --quick' if res['quick'] else ''}`, {res['date_utc']} UTC, "
@@ -300,28 +342,9 @@ def render(res, md):
         for o in objs:
             out.append(f"\n**{o}**\n\n" + HEADER)
             out += [r for s2, o2, r in md if s2 == sec and o2 == o]
-    out.append("\n### Targets at the defaults\n")
-    out.append("| object | accuracy mean <= 1 mm | completeness mean <= 1 mm | accuracy p95 <= 3 mm | observed accuracy "
-               "p95 <= 3 mm | completeness p95 <= 3 mm | completeness @2mm >= 95 % | lower mean error than every "
-               "Open3D run |\n|---|---|---|---|---|---|---|---|")
-    for o in dict.fromkeys(r["object"] for r in res["rows"]):
-        d = [r for r in res["rows"] if r["object"] == o and r["section"] == "defaults"]
-        sf = next((r for r in d if r["run"].startswith("ScanForge") and "mean_mm" in r), None)
-        o3 = [r for r in d if r["run"].startswith("Open3D") and "mean_mm" in r]
-        if not sf:
-            continue
-        def c(ok, v, fmt):
-            return ("yes " if ok else "**no** ") + fmt.format(v)
-        best = min(o3, key=lambda r: r["mean_mm"]) if o3 else None
-        cells = [c(sf["acc_mean_mm"] <= 1.0, sf["acc_mean_mm"], "({:.2f})"),
-                 c(sf["comp_mean_mm"] <= 1.0, sf["comp_mean_mm"], "({:.2f})"),
-                 c(sf["acc_p95_mm"] <= 3.0, sf["acc_p95_mm"], "({:.2f})"),
-                 c(sf["obs_p95_mm"] <= 3.0, sf["obs_p95_mm"], "({:.2f})"),
-                 c(sf["comp_p95_mm"] <= 3.0, sf["comp_p95_mm"], "({:.2f})"),
-                 c(sf["completeness2"] >= 0.95, 100 * sf["completeness2"], "({:.1f} %)"),
-                 (("yes " if sf["mean_mm"] < best["mean_mm"] else "**no** ")
-                  + f"(Open3D best {best['mean_mm']:.2f} vs {sf['mean_mm']:.2f}) " if best else "Open3D not run")]
-        out.append(f"| {o} | " + " | ".join(cells) + " |")
+    for sec, title in (("defaults", "at the defaults (one turn)"), ("two heights", f"with two heights (--pitch {TWO_HEIGHTS})")):
+        if any(r["section"] == sec for r in res["rows"]):
+            out += targets_table(res, sec, title)
     out.append("\nmean error for the Open3D comparison = average of the accuracy and completeness means. "
                "Observed accuracy counts only the reconstruction's samples whose nearest truth point was hit "
                "by some depth ray (`compare --visible-reference`); the rest faces surfaces no ray reached "
