@@ -294,6 +294,44 @@ int main(int argc, char** argv) {
     put("mesh_off", "coff.off", "COFF\r\n3 1 0\r\n0 0 0 255 0 0 255\r\n1 0 0 0 255 0 255\r\n0 1 0 0 0 255 255\r\n3 0 1 2\r\n");
   }
 
+  // ---- per-frame camera files: Polycam keyframes/cameras/<us>.json, 3D Scanner App
+  // frame_NNNNN.json and the JPEG header that gives its image size, ARKitScenes .pincam and
+  // lowres_wide.traj (docs/FORMATS.md; the same fields the readers' tests write)
+  {
+    std::string polycam = "{\"blur_score\": 31.5, \"cx\": 31.0, \"cy\": 24.8, \"fx\": 60.0, \"fy\": 58.0, "
+                          "\"width\": 64, \"height\": 48";
+    const double gl[12] = {1, 0, 0, 0.1, 0, 0.8660254, -0.5, 1.2, 0, 0.5, 0.8660254, 0.4};
+    for (int k = 0; k < 12; ++k) polycam += ", \"t_" + std::to_string(k / 4) + std::to_string(k % 4) + "\": " + std::to_string(gl[k]);
+    put("polycam_camera", "keyframe.json", polycam + ", \"timestamp\": 1700000000100000}");
+    put("polycam_camera", "no-pose.json", "{\"cx\": 3, \"cy\": 2, \"fx\": 5, \"fy\": 5, \"width\": 6, \"height\": 4}");
+    put("scanner3d_frame", "frame.json",
+        "{\"averageAngularVelocity\": 0.1, \"cameraPoseARFrame\": [1, 0, 0, 0.1, 0, 0.8660254, -0.5, 1.2, 0, 0.5, "
+        "0.8660254, 0.4, 0, 0, 0, 1], \"frame_index\": 0, \"intrinsics\": [45, 0, 23.2, 0, 44, 17.9, 0, 0, 1], "
+        "\"motionQuality\": 1, \"time\": 100.5}");
+    put("scanner3d_frame", "nan-pose.json",
+        "{\"cameraPoseARFrame\": [NaN, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1], \"intrinsics\": [4, 0, 2, 0, 4, 2, 0, "
+        "0, 1], \"time\": 1}");
+    // JPEG: SOI, APP0 (JFIF), a comment, the frame header (baseline SOF0, or progressive SOF2
+    // after a DQT segment), EOI.
+    auto jpeg = [](int w, int h, char sof, const std::string& before) {
+      std::string j = std::string("\xFF\xD8\xFF\xE0\x00\x10JFIF\x00\x01\x01\x00\x00\x01\x00\x01\x00\x00", 20);
+      j += std::string("\xFF\xFE\x00\x07hello", 9) + before;
+      const char f[] = {'\xFF', sof, 0, 17, 8, char(h >> 8), char(h & 0xFF), char(w >> 8), char(w & 0xFF), 3,
+                        1, 0x22, 0, 2, 0x11, 1, 3, 0x11, 1};
+      return j + std::string(f, sizeof f) + "\xFF\xD9";
+    };
+    put("jpeg_size", "baseline-48x36.jpg", jpeg(48, 36, '\xC0', ""));
+    std::string dqt = std::string("\xFF\xDB\x00\x43\x00", 5) + std::string(64, '\x01');
+    put("jpeg_size", "progressive-1920x1440.jpg", jpeg(1920, 1440, '\xC2', dqt));
+    put("arkitscenes_pincam", "lowres.pincam", "256 192 211.5 211.5 127.6 95.2\n");
+    put("arkitscenes_pincam", "wide.pincam", "1920 1440 1595.2 1595.2 955.9 719.4");
+    put("arkitscenes_traj", "three.traj",
+        "6845.759400 0.0123 -1.5532 0.0456 0.211 -0.034 1.502\n"
+        "6845.859700 0.0125 -1.5528 0.0461 0.215 -0.034 1.498\n"
+        "6845.959000 0.0131 -1.5519 0.0459 0.219 -0.035 1.495\n");
+    put("arkitscenes_traj", "unsorted-crlf.traj", "2.5 0 0 0 0 0 0\r\n1.5 0 0.1 0 1 2 3\r\n");
+  }
+
   // ---- saved volume: .npy + "#SIDECAR#" + sidecar JSON
   {
     VolumeGeometry g;

@@ -85,6 +85,27 @@ const std::map<std::string, Parser>& parsers() {
       auto r = parse_redwood_intrinsics_text(b, n, default_limits());
       EXPECT_GT(r.K.fx, 0);
     };
+    // The per-frame camera files (fuzz/targets/camera_files.cpp, its limits).
+    const Limits camera_limits = with([](Limits& l) { l.max_frames = 20000; });
+    m["polycam_camera"] = [camera_limits](const std::string& b, const std::string& n) {
+      EXPECT_GT(parse_polycam_camera_text(b, n, camera_limits).K.fx, 0);
+    };
+    m["scanner3d_frame"] = [camera_limits](const std::string& b, const std::string& n) {
+      EXPECT_GT(parse_scanner3d_frame_text(b, n, camera_limits).K.fx, 0);
+    };
+    m["jpeg_size"] = [camera_limits](const std::string& b, const std::string& n) {
+      const auto wh = parse_jpeg_size(b, n, true, camera_limits);
+      ASSERT_TRUE(wh.has_value());
+      EXPECT_GE(wh->first, 1);
+      EXPECT_GE(wh->second, 1);
+    };
+    m["arkitscenes_pincam"] = [camera_limits](const std::string& b, const std::string& n) {
+      EXPECT_GT(parse_pincam_text(b, n, camera_limits).K.fx, 0);
+    };
+    m["arkitscenes_traj"] = [camera_limits](const std::string& b, const std::string& n) {
+      const auto traj = parse_arkit_traj_text(b, n, camera_limits);
+      for (std::size_t i = 1; i < traj.size(); ++i) EXPECT_LE(traj[i - 1].timestamp_s, traj[i].timestamp_s);
+    };
     const Limits mesh_limits = with([](Limits& l) { l.max_mesh_vertices = l.max_mesh_triangles = 200000; });
     const std::pair<const char*, MeshFormat> meshes[] = {
         {"mesh_stl", MeshFormat::stl}, {"mesh_obj", MeshFormat::obj}, {"mesh_ply", MeshFormat::ply}, {"mesh_off", MeshFormat::off}};
@@ -120,7 +141,10 @@ std::string name_for(const std::string& target) {
       {"redwood_log", "fuzz/trajectory.log"},   {"redwood_intrinsics", "fuzz/camera_primesense.json"},
       {"mesh_stl", "fuzz/mesh.stl"},             {"mesh_obj", "fuzz/mesh.obj"},
       {"mesh_ply", "fuzz/mesh.ply"},             {"mesh_off", "fuzz/mesh.off"},
-      {"volume_npy", "fuzz/volume.npy"}};
+      {"volume_npy", "fuzz/volume.npy"},
+      {"polycam_camera", "fuzz/1700000000100000.json"}, {"scanner3d_frame", "fuzz/frame_00000.json"},
+      {"jpeg_size", "fuzz/frame_00000.jpg"},     {"arkitscenes_pincam", "fuzz/41069025_6845.759.pincam"},
+      {"arkitscenes_traj", "fuzz/lowres_wide.traj"}};
   return n.at(target);
 }
 
