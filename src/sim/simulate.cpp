@@ -206,8 +206,10 @@ SimulateReport simulate_capture(const Mesh& mesh, const fs::path& out_dir, const
   const double half_diag_xz = 0.5 * std::hypot(ext.x, ext.z);
   const sim::OrbitParams defaults;
   double steepest_deg = defaults.pitch_deg;
-  if (!options.pitch_deg.empty()) steepest_deg = *std::max_element(options.pitch_deg.begin(), options.pitch_deg.end());
-  const double horizontal_share = std::cos(std::min(89.0, steepest_deg + defaults.pitch_swing_deg) * (3.14159265358979323846 / 180));  // degrees to radians
+  if (!options.pitch_deg.empty())
+    steepest_deg = *std::max_element(options.pitch_deg.begin(), options.pitch_deg.end());
+  constexpr double kRadPerDeg = 3.14159265358979323846 / 180;
+  const double horizontal_share = std::cos(std::min(89.0, steepest_deg + defaults.pitch_swing_deg) * kRadPerDeg);
   double radius = options.orbit_radius_m;
   if (radius == 0) {
     radius = std::clamp(0.3 + options.size_m, 0.3, 0.6);
