@@ -307,12 +307,13 @@ def targets_table(res, sec, title):
         def c(ok, v, fmt):
             return ("yes " if ok else "**no** ") + fmt.format(v)
         best = min(o3, key=lambda r: r["mean_mm"]) if o3 else None
-        cells = [c(sf["acc_mean_mm"] <= 1.0, sf["acc_mean_mm"], "({:.2f})"),
-                 c(sf["comp_mean_mm"] <= 1.0, sf["comp_mean_mm"], "({:.2f})"),
-                 c(sf["acc_p95_mm"] <= 3.0, sf["acc_p95_mm"], "({:.2f})"),
-                 c(sf["obs_p95_mm"] <= 3.0, sf["obs_p95_mm"], "({:.2f})"),
-                 c(sf["comp_p95_mm"] <= 3.0, sf["comp_p95_mm"], "({:.2f})"),
-                 c(sf["completeness2"] >= 0.95, 100 * sf["completeness2"], "({:.1f} %)"),
+        mean, p95, comp2 = TARGETS["mean_mm"], TARGETS["p95_mm"], TARGETS["completeness2"]
+        cells = [c(sf["acc_mean_mm"] <= mean, sf["acc_mean_mm"], "({:.2f})"),
+                 c(sf["comp_mean_mm"] <= mean, sf["comp_mean_mm"], "({:.2f})"),
+                 c(sf["acc_p95_mm"] <= p95, sf["acc_p95_mm"], "({:.2f})"),
+                 c(sf["obs_p95_mm"] <= p95, sf["obs_p95_mm"], "({:.2f})"),
+                 c(sf["comp_p95_mm"] <= p95, sf["comp_p95_mm"], "({:.2f})"),
+                 c(sf["completeness2"] >= comp2, 100 * sf["completeness2"], "({:.1f} %)"),
                  (("yes " if sf["mean_mm"] < best["mean_mm"] else "**no** ")
                   + f"(Open3D best {best['mean_mm']:.2f} vs {sf['mean_mm']:.2f}) " if best else "Open3D not run")]
         out.append(f"| {o} | " + " | ".join(cells) + " |")

@@ -138,19 +138,29 @@ inline int popcount8(unsigned x) {
   return int((x + (x >> 4)) & 0x0Fu);
 }
 
+#if defined(__SSE2__)
+/// The tsdf of voxels 4 h .. 4 h + 3 of a full row (voxels are (tsdf, weight) pairs), and their
+/// weights in `w`.
+inline __m128 tsdf_lanes(const Voxel* row, int h, __m128& w) {
+  static_assert(sizeof(Voxel) == 2 * sizeof(float), "voxels are (tsdf, weight) pairs");
+  const float* f = &row[0].tsdf + 8 * h;
+  const __m128 a = _mm_loadu_ps(f), b = _mm_loadu_ps(f + 4);
+  w = _mm_shuffle_ps(a, b, _MM_SHUFFLE(3, 1, 3, 1));
+  return _mm_shuffle_ps(a, b, _MM_SHUFFLE(2, 0, 2, 0));
+}
+#endif
+
 /// Row masks of the n (<= 8) voxels at `row`: bit x of `observed` when voxel x is observed, of
 /// `inside` when it is observed with tsdf < 0. A full row takes four SSE2 compares per mask.
 inline void row_masks(const Voxel* row, int n, bool all_observed, float min_weight, unsigned& observed,
                       unsigned& inside) {
 #if defined(__SSE2__)
-  static_assert(sizeof(Voxel) == 2 * sizeof(float), "voxels are (tsdf, weight) pairs");
   if (n == kB) {
-    const float* f = &row[0].tsdf;
     const __m128 all = _mm_castsi128_ps(_mm_set1_epi32(all_observed ? -1 : 0)), min_w = _mm_set1_ps(min_weight);
     unsigned mo = 0, mi = 0;
     for (int h = 0; h < 2; ++h) {
-      const __m128 a = _mm_loadu_ps(f + 8 * h), b = _mm_loadu_ps(f + 8 * h + 4);
-      const __m128 t = _mm_shuffle_ps(a, b, _MM_SHUFFLE(2, 0, 2, 0)), w = _mm_shuffle_ps(a, b, _MM_SHUFFLE(3, 1, 3, 1));
+      __m128 w;
+      const __m128 t = tsdf_lanes(row, h, w);
       const __m128 obs = _mm_and_ps(_mm_cmpord_ps(t, t), _mm_or_ps(all, _mm_cmpge_ps(w, min_w)));
       mo |= unsigned(_mm_movemask_ps(obs)) << (4 * h);
       mi |= unsigned(_mm_movemask_ps(_mm_and_ps(obs, _mm_cmplt_ps(t, _mm_setzero_ps())))) << (4 * h);
@@ -175,11 +185,10 @@ inline void row_masks(const Voxel* row, int n, bool all_observed, float min_weig
 /// shuffles and the same max / min as clamp_tsdf (NaN and -0 pass through as there).
 inline void clamp_row8(const Voxel* row, float* dv) {
 #if defined(__SSE2__)
-  const float* f = &row[0].tsdf;
   const __m128 lo = _mm_set1_ps(-1.0f), hi = _mm_set1_ps(1.0f);
   for (int h = 0; h < 2; ++h) {
-    const __m128 a = _mm_loadu_ps(f + 8 * h), b = _mm_loadu_ps(f + 8 * h + 4);
-    const __m128 t = _mm_shuffle_ps(a, b, _MM_SHUFFLE(2, 0, 2, 0));
+    __m128 w;
+    const __m128 t = tsdf_lanes(row, h, w);
     // max_ps(x, y) = x > y ? x : y and min_ps(x, y) = x < y ? x : y: std::max(t, -1) and
     // std::min(m, 1) operand for operand.
     _mm_storeu_ps(dv + 4 * h, _mm_min_ps(hi, _mm_max_ps(lo, t)));
