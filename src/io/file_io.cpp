@@ -46,12 +46,20 @@ void register_tmp(char* p) {
     if (s.compare_exchange_strong(expected, p)) return;
   }
 }
-void unregister_tmp(char* p) {
+/// False when a signal handler took `p` out of the registry first (and may still be using it).
+bool unregister_tmp(char* p) {
   for (auto& s : g_pending) {
     char* expected = p;
-    if (s.compare_exchange_strong(expected, nullptr)) return;
+    if (s.compare_exchange_strong(expected, nullptr)) return true;
   }
+  return false;
 }
+
+// Set by the first signal handler before it removes anything: a temporary created after that
+// (by a thread still running until the re-raised signal ends the process) removes itself.
+// Temporaries are registered before they are created, so that each one is removed either by
+// the handler (created before its unlink) or by its creator (created after, sees the flag).
+std::atomic<bool> g_terminating{false};
 std::string errno_text(int e) { return std::strerror(e); }
 
 // Temporary folders (simulate's capture under construction), removed whole by the handlers.
@@ -133,8 +141,7 @@ std::vector<Staged> g_staged;
 
 void release(char* registered) {
   if (!registered) return;
-  unregister_tmp(registered);
-  ::free(registered);
+  if (unregister_tmp(registered)) ::free(registered);  // else a handler has it: the process is ending
 }
 
 void discard_staged_locked() {
@@ -236,6 +243,7 @@ void remove_pending_temporaries() noexcept {
   // never this one) is only renaming files: wait for it, so that the run has replaced all of its
   // outputs or none. A commit that starts while this runs finds its temporaries gone and renames
   // none of them.
+  g_terminating.store(true);
   int idle = kIdle;
   while (!g_commit_state.compare_exchange_weak(idle, kRemoving)) {
     if (idle == kRemoving) break;  // another handler (a second signal on another thread)
@@ -262,29 +270,50 @@ TemporaryFolder::TemporaryFolder(const fs::path& path) : path_(path) {
   // "PATH\0PATH-rm\0": the folder, and the name a handler moves it to before emptying it.
   const std::string& p = path.native();
   registered_ = static_cast<char*>(::malloc(2 * p.size() + 5));
-  if (!registered_) return;
+  if (!registered_) {
+    errno_ = ENOMEM;
+    return;
+  }
   std::memcpy(registered_, p.c_str(), p.size() + 1);
   std::memcpy(registered_ + p.size() + 1, p.c_str(), p.size());
   std::memcpy(registered_ + 2 * p.size() + 1, "-rm", 4);
+  bool registered = false;
   for (auto& s : g_pending_folders) {
     char* expected = nullptr;
-    if (s.compare_exchange_strong(expected, registered_)) return;
+    if (s.compare_exchange_strong(expected, registered_)) {
+      registered = true;
+      break;
+    }
+  }
+  if (!registered) {  // more temporary folders at once than there are slots
+    errno_ = EMFILE;
+    return;
+  }
+  // Registered first, created second (see g_terminating).
+  if (::mkdir(path_.c_str(), 0755) != 0) {
+    errno_ = errno;
+    return;
+  }
+  if (g_terminating.load()) {  // a handler may have run before the folder existed
+    ::rmdir(path_.c_str());
+    errno_ = EINTR;
   }
 }
 
 namespace {
-void unregister_folder(char* p) {
-  if (!p) return;
+/// False when a signal handler took `p` out of the registry first (and may still be using it).
+bool unregister_folder(char* p) {
+  if (!p) return true;
   for (auto& s : g_pending_folders) {
     char* expected = p;
-    if (s.compare_exchange_strong(expected, nullptr)) break;
+    if (s.compare_exchange_strong(expected, nullptr)) return true;
   }
+  return false;
 }
 }  // namespace
 
 TemporaryFolder::~TemporaryFolder() {
-  unregister_folder(registered_);
-  ::free(registered_);
+  if (unregister_folder(registered_)) ::free(registered_);
 }
 
 bool TemporaryFolder::rename_into_place(const fs::path& target, std::error_code& ec) {
@@ -354,14 +383,28 @@ AtomicFile::AtomicFile(const fs::path& path) : path_(path) {
   for (int attempt = 0; attempt < 16 && fd_ < 0; ++attempt) {
     tmp_ = dir / ("." + path.filename().string() + ".tmp-" + std::to_string(::getpid()) + "-" +
                   std::to_string(rd() & 0xffffff));
+    // Registered first, created second (see g_terminating).
+    registered_ = ::strdup(tmp_.c_str());
+    if (!registered_) throw Error(ErrorKind::io, path.string() + ": cannot create a temporary file: out of memory");
+    register_tmp(registered_);
     fd_ = ::open(tmp_.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
-    if (fd_ < 0 && errno != EEXIST)
-      throw Error(ErrorKind::io, path.string() + ": cannot create temporary file in " + dir.string() +
-                                     ": " + errno_text(errno));
+    if (fd_ >= 0) break;
+    const int e = errno;
+    release(registered_);  // not ours: another file of that name
+    registered_ = nullptr;
+    if (e != EEXIST)
+      throw Error(ErrorKind::io,
+                  path.string() + ": cannot create temporary file in " + dir.string() + ": " + errno_text(e));
   }
   if (fd_ < 0) throw Error(ErrorKind::io, path.string() + ": cannot create a temporary file");
-  registered_ = ::strdup(tmp_.c_str());
-  if (registered_) register_tmp(registered_);
+  if (g_terminating.load()) {  // a handler may have run before the file existed
+    ::close(fd_);
+    fd_ = -1;
+    ::unlink(tmp_.c_str());
+    release(registered_);
+    registered_ = nullptr;
+    throw Error(ErrorKind::io, path.string() + ": not written: the run is being interrupted");
+  }
 }
 
 AtomicFile::~AtomicFile() {

@@ -68,21 +68,28 @@ std::string printable(std::string_view text, std::size_t max_chars = 60);
 void remove_pending_temporaries() noexcept;
 
 /// A hidden temporary folder that a signal handler must remove (simulate's capture under
-/// construction): registered while alive; rename_into_place() moves it onto `target` (rename(2),
-/// with SIGINT/SIGTERM held off) and unregisters it. The destructor only unregisters: removing
-/// it on failure remains the owner's job (a normal return path can use std::filesystem).
+/// construction). The constructor registers `path` and then creates it (mkdir(2), so that a
+/// signal at any moment leaves no folder behind); created() says whether that worked, and
+/// error() gives the errno when not (EEXIST: the name is taken, try another). rename_into_place()
+/// moves it onto `target` (rename(2), with SIGINT/SIGTERM held off) and unregisters it. The
+/// destructor only unregisters: removing it on failure remains the owner's job (a normal return
+/// path can use std::filesystem).
 class TemporaryFolder {
  public:
   explicit TemporaryFolder(const std::filesystem::path& path);
   ~TemporaryFolder();
   TemporaryFolder(const TemporaryFolder&) = delete;
   TemporaryFolder& operator=(const TemporaryFolder&) = delete;
+  bool created() const { return errno_ == 0; }
+  int error() const { return errno_; }
+  const std::filesystem::path& path() const { return path_; }
   /// rename(path, target); false (and errno-derived `ec`) on failure, the folder still registered.
   bool rename_into_place(const std::filesystem::path& target, std::error_code& ec);
 
  private:
   std::filesystem::path path_;
   char* registered_ = nullptr;
+  int errno_ = 0;
 };
 
 }  // namespace scanforge::io

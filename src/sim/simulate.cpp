@@ -18,7 +18,10 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <cerrno>
 #include <cmath>
+#include <cstring>
+#include <optional>
 #include <string>
 #include <system_error>
 #include <vector>
@@ -109,19 +112,22 @@ std::string camera_matrix_csv(const PinholeK& K) {
   return fmt::format("{:.6f}, 0.0, {:.6f}\n0.0, {:.6f}, {:.6f}\n0.0, 0.0, 1.0\n", K.fx, K.cx, K.fy, K.cy);
 }
 
-fs::path make_temp_sibling(const fs::path& target) {
+/// Creates a hidden temporary folder beside `target` in `guard` (registered for the signal
+/// handlers before it exists) and returns its path.
+fs::path make_temp_sibling(const fs::path& target, std::optional<io::TemporaryFolder>& guard) {
   static std::atomic<unsigned> counter{0};
   fs::path parent = target.parent_path();
   if (parent.empty()) parent = ".";
   const auto now = std::uint64_t(std::chrono::steady_clock::now().time_since_epoch().count());
   for (int attempt = 0; attempt < 100; ++attempt) {
-    fs::path tmp = parent / fmt::format(".{}.tmp-{}-{}-{}", target.filename().string(), ::getpid(),
-                                        now % 1000000, counter++);
-    std::error_code ec;
-    if (fs::create_directory(tmp, ec)) return tmp;
-    if (ec && ec != std::errc::file_exists)
+    guard.emplace(parent / fmt::format(".{}.tmp-{}-{}-{}", target.filename().string(), ::getpid(),
+                                       now % 1000000, counter++));
+    if (guard->created()) return guard->path();
+    const int e = guard->error();
+    guard.reset();
+    if (e != EEXIST)
       throw Error(ErrorKind::io, target.string() + ": cannot create a temporary folder beside it: " +
-                                     ec.message());
+                                     std::strerror(e));
   }
   throw Error(ErrorKind::io, target.string() + ": cannot create a temporary folder beside it");
 }
@@ -253,10 +259,10 @@ SimulateReport simulate_capture(const Mesh& mesh, const fs::path& out_dir, const
 
   std::size_t triangles_seen = 0;
   const std::vector<fs::path> created_parents = create_parents(target);
-  const fs::path tmp = make_temp_sibling(target);
   // SIGINT/SIGTERM remove the folder under construction too (scanforge's handlers call
   // io::remove_pending_temporaries); a normal failure removes it below.
-  io::TemporaryFolder tmp_guard(tmp);
+  std::optional<io::TemporaryFolder> tmp_guard;
+  const fs::path tmp = make_temp_sibling(target, tmp_guard);
   try {
     fs::create_directory(tmp / "depth");
     fs::create_directory(tmp / "confidence");
@@ -296,7 +302,7 @@ SimulateReport simulate_capture(const Mesh& mesh, const fs::path& out_dir, const
     fsync_folder(tmp);
 
     std::error_code ec;
-    tmp_guard.rename_into_place(target, ec);  // replaces an empty folder; fails if it was filled meanwhile
+    tmp_guard->rename_into_place(target, ec);  // replaces an empty folder; fails if it was filled meanwhile
     if (ec) {
       check_target(target);  // explains a folder that was filled meanwhile
       throw Error(ErrorKind::io, target.string() + ": cannot move the finished capture into place: " +

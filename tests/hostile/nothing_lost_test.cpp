@@ -360,7 +360,7 @@ TEST(NothingLost, SigintWhileWritingTheSidecarKeepsTheOldVolumePair) {
   EXPECT_TRUE(saw_temporary) << "the write of v.json was never observed";
   EXPECT_TRUE(r.killed_by(SIGINT) || r.exited(130)) << r.describe();
   keep.expect_untouched();
-  EXPECT_TRUE(leftovers(out.path()).empty());
+  EXPECT_TRUE(leftovers(out.path()).empty()) << leftovers(out.path()).front();
   EXPECT_FALSE(fs::exists(out / "m.stl"));
 }
 
@@ -563,6 +563,44 @@ TEST(NothingLost, InterruptedSimulateLeavesNoTemporaryFolder) {
     const auto left = leftovers_deep(out.path());
     EXPECT_TRUE(left.empty()) << left.front();
   }
+}
+
+/// A signal in the instant after a temporary came into existence (held there by the shim),
+/// before the run did anything else with it, must still remove it.
+void interrupt_just_after_creating(const std::vector<std::string>& args, const fs::path& outdir,
+                                   const std::string& name) {
+  if (shim().empty()) GTEST_SKIP() << "no C compiler (cc) to build the write-fault shim";
+  bool saw_temporary = false;
+  Outcome r = run_cli(args,
+                      {{"LD_PRELOAD", shim().string()},
+                       {"SF_FAULT_DIR", outdir.string()},
+                       {"SF_FAULT_CREATED_NAME", "." + name + ".tmp-"},
+                       {"SF_FAULT_CREATED_MS", "3000"}},
+                      [&](pid_t pid) {
+                        saw_temporary = wait_for_temporary(outdir, name, pid, 600s);
+                        ::kill(pid, SIGINT);
+                      });
+  EXPECT_TRUE(saw_temporary) << "the temporary for " << name << " was never observed";
+  EXPECT_TRUE(r.killed_by(SIGINT) || r.exited(130)) << r.describe();
+  const auto left = leftovers_deep(outdir);
+  EXPECT_TRUE(left.empty()) << left.front();
+}
+
+TEST(NothingLost, SignalJustAfterATemporaryFileIsCreatedLeavesNothing) {
+  SF_NEED_SCENE();
+  sftest::TempDir out("sf-lost");
+  Precious keep;
+  keep.add(out / "spot.stl");
+  interrupt_just_after_creating(reconstruct_args(out / "spot.stl"), out.path(), "spot.stl");
+  keep.expect_untouched();
+}
+
+TEST(NothingLost, SignalJustAfterATemporaryFolderIsCreatedLeavesNothing) {
+  sftest::TempDir out("sf-lost-sim");
+  interrupt_just_after_creating({"simulate", (sftest::source_dir() / "data" / "spot.obj").string(), "-o",
+                                 (out / "cap").string(), "--frames", "20", "-q"},
+                                out.path(), "cap");
+  EXPECT_FALSE(fs::exists(out / "cap"));
 }
 
 TEST(NothingLost, OutputTransactionUndoesEarlierRenamesWhenOneFails) {
