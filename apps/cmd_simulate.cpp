@@ -33,7 +33,8 @@ void register_fn(CLI::App& app) {
   sub->add_option("--frames", a->o.frames, "Frames (10 Hz) over one orbit")->capture_default_str();
   sub->add_option("--seed", a->o.seed, "Random seed (deterministic output for a seed)")->capture_default_str();
   sub->add_option("--radius", a->o.orbit_radius_m,
-                  "Camera-to-object distance in metres, kept at every height (0 = from the size)")
+                  "Camera-to-object distance in metres, kept at every height (0 = from the size, and at least 25 cm "
+                  "from the object's box on every turn)")
       ->capture_default_str();
   sub->add_option("--noise", a->o.noise_scale, "Depth noise scale (0 = exact depth)")->capture_default_str();
   sub->add_option("--noise-profile", a->profile,

@@ -205,34 +205,33 @@ SimulateReport simulate_capture(const Mesh& mesh, const fs::path& out_dir, const
   const Box3d& box = scene.object_box_world;
 
   // The orbit: the camera 30-60 cm from the object's centre for 10-50 cm objects (at every
-  // height: the radius is the camera's distance, see sim::OrbitParams), and always outside the
-  // object's footprint, which the steepest turn (its viewing angle plus the swing) comes
-  // closest to.
-  const Vec3d ext = box.size();
-  const double half_diag_xz = 0.5 * std::hypot(ext.x, ext.z);
-  const sim::OrbitParams defaults;
-  double steepest_deg = defaults.pitch_deg;
-  if (!options.pitch_deg.empty())
-    steepest_deg = *std::max_element(options.pitch_deg.begin(), options.pitch_deg.end());
-  constexpr double kRadPerDeg = 3.14159265358979323846 / 180;
-  const double horizontal_share = std::cos(std::min(89.0, steepest_deg + defaults.pitch_swing_deg) * kRadPerDeg);
+  // height: the radius is the camera's distance, see sim::OrbitParams), and never nearer than
+  // 25 cm to the object's box on any turn (5 cm for a radius the user gave), measured in 3D: a
+  // steep turn passes above the object, not beside it.
+  const Vec3d half = box.size() * 0.5;
+  sim::OrbitParams orbit;
+  orbit.ring_pitch_deg = options.pitch_deg;
+  constexpr double kAutoClearanceM = 0.25, kMinClearanceM = 0.05;
   double radius = options.orbit_radius_m;
   if (radius == 0) {
-    radius = std::clamp(0.3 + options.size_m, 0.3, 0.6);
-    radius = std::max(radius, (half_diag_xz + 0.25) / horizontal_share);
-  } else if (radius * horizontal_share < half_diag_xz + 0.05) {
-    bad_option(fmt::format("orbit radius {} m would put the camera inside or against the object at the "
-                           "steepest viewing angle ({:g} degrees: the object's footprint reaches {:.3f} m from "
-                           "the centre); give at least {:.3f} m or 0",
-                           radius, steepest_deg, half_diag_xz, (half_diag_xz + 0.05) / horizontal_share));
+    radius = std::max(std::clamp(0.3 + options.size_m, 0.3, 0.6), sim::radius_for_clearance(orbit, half, kAutoClearanceM));
+  } else {
+    orbit.radius_m = radius;
+    const double clearance = sim::orbit_clearance_m(orbit, half);
+    if (clearance < kMinClearanceM) {
+      const std::vector<double> rings = options.pitch_deg.empty() ? std::vector<double>{orbit.pitch_deg} : options.pitch_deg;
+      bad_option(fmt::format("orbit radius {} m would put the camera inside or against the object at the "
+                             "viewing angle(s) {} degrees (it comes within {:.3f} m of the object's box, which is {:.3f} x "
+                             "{:.3f} x {:.3f} m); give at least {:.3f} m or 0",
+                             radius, fmt::join(rings, ","), clearance, 2 * half.x, 2 * half.y, 2 * half.z,
+                             sim::radius_for_clearance(orbit, half, kMinClearanceM)));
+    }
   }
-  sim::OrbitParams orbit;
   orbit.target_world = (box.min + box.max) * 0.5;
   orbit.radius_m = radius;
   orbit.frames = options.frames;
   orbit.rate_hz = kRateHz;
   orbit.seed = options.seed;
-  orbit.ring_pitch_deg = options.pitch_deg;
   orbit.speed_wobble = options.speed_wobble;
   const std::vector<sim::CameraPose> poses = sim::orbit_trajectory(orbit);  // the true path
   const std::vector<sim::CameraPose> reported =

@@ -9,6 +9,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 #include "sim/rng.hpp"
 
@@ -130,6 +131,41 @@ std::vector<CameraPose> orbit_trajectory(const OrbitParams& p) {
     poses[std::size_t(i)] = {p.start_time_s + t, T};
   }
   return poses;
+}
+
+double orbit_clearance_m(const OrbitParams& p, const Vec3d& h) {
+  const double deg = kPi / 180;
+  const std::vector<double> rings = p.ring_pitch_deg.empty() ? std::vector<double>{p.pitch_deg} : p.ring_pitch_deg;
+  const auto [lo, hi] = std::minmax_element(rings.begin(), rings.end());
+  const double swing = std::abs(p.pitch_swing_deg);
+  const double pitch_lo = std::max(-90.0, *lo - swing), pitch_hi = std::min(90.0, *hi + swing);
+  // Sampled every half degree of viewing angle (both ends included) and of direction; the box
+  // is symmetric, so a quarter turn of directions covers them all.
+  const int n_pitch = std::max(1, int(std::ceil((pitch_hi - pitch_lo) * 2)));
+  double best = std::numeric_limits<double>::infinity();
+  for (int i = 0; i <= n_pitch; ++i) {
+    const double pitch = (pitch_lo + (pitch_hi - pitch_lo) * i / n_pitch) * deg;
+    const double horiz = p.radius_m * std::cos(pitch), up = std::abs(p.radius_m * std::sin(pitch));
+    for (int k = 0; k <= 180; ++k) {
+      const double theta = k * 0.5 * deg;
+      const double dx = std::max(0.0, horiz * std::sin(theta) - h.x);
+      const double dy = std::max(0.0, up - h.y);
+      const double dz = std::max(0.0, horiz * std::cos(theta) - h.z);
+      best = std::min(best, std::sqrt(dx * dx + dy * dy + dz * dz));
+    }
+  }
+  return best;
+}
+
+double radius_for_clearance(OrbitParams p, const Vec3d& box_half, double clearance_m) {
+  double lo = 0, hi = 4.0;
+  p.radius_m = hi;
+  if (orbit_clearance_m(p, box_half) < clearance_m) return hi;
+  while (hi - lo > 0.0005) {
+    p.radius_m = 0.5 * (lo + hi);
+    (orbit_clearance_m(p, box_half) >= clearance_m ? hi : lo) = p.radius_m;
+  }
+  return std::ceil(hi * 1000) / 1000;
 }
 
 }  // namespace scanforge::sim

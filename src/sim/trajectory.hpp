@@ -42,6 +42,16 @@ struct OrbitParams {
 /// The orbit's poses (frames of them, spread over all turns), starting on the target's +Z side.
 std::vector<CameraPose> orbit_trajectory(const OrbitParams& params);
 
+/// The smallest distance (metres) from the camera's nominal path (no tremor, the mean distance
+/// radius_m) to an axis-aligned box of half extents `box_half` centred on the target, over
+/// every direction of the orbit and every viewing angle its turns reach (each turn's angle
+/// plus or minus pitch_swing_deg). Grows with radius_m (the box is convex and holds the target).
+double orbit_clearance_m(const OrbitParams& params, const Vec3d& box_half);
+
+/// The smallest radius_m (to a millimetre, at most 4 m) at which orbit_clearance_m is at least
+/// `clearance_m`: every other field of `params` as given.
+double radius_for_clearance(OrbitParams params, const Vec3d& box_half, double clearance_m);
+
 /// c2w pose with CV axes at `eye` aiming at `target`, with image "up" (-y) towards world `up`.
 Rigid3d look_at_cv(Vec3d eye, Vec3d target, Vec3d up = {0, 1, 0});
 

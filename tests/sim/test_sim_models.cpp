@@ -185,6 +185,59 @@ TEST(Trajectory, SteeperTurnsKeepTheDistance) {
   EXPECT_NEAR(horiz[1] / n[1], 0.45 * std::cos(50 * kPi / 180), 0.03);
 }
 
+TEST(Trajectory, ClearanceIsTheDistanceToTheObjectBoxInThreeDimensions) {
+  sim::OrbitParams p;
+  p.radius_m = 0.5;
+  p.pitch_swing_deg = 0;
+  const Vec3d half{0.06, 0.04, 0.08};
+  // Level: the orbit's circle passes nearest the box's vertical edges, hypot(hx, hz) out.
+  p.pitch_deg = 0;
+  EXPECT_NEAR(sim::orbit_clearance_m(p, half), 0.5 - std::hypot(0.06, 0.08), 1e-4);
+  // Straight down: above the top face.
+  p.pitch_deg = 90;
+  EXPECT_NEAR(sim::orbit_clearance_m(p, half), 0.5 - 0.04, 1e-9);
+  // A steep turn is not nearer than a level one (the old horizontal rule made it so).
+  p.pitch_deg = 80;
+  EXPECT_GT(sim::orbit_clearance_m(p, half), 0.5 - std::hypot(0.06, 0.08));
+  // Two turns with a swing, angles 1-64 degrees: they include the direction of the box's top
+  // corner (22 degrees up), where the path comes nearest, |half| from the centre.
+  p.ring_pitch_deg = {5, 60};
+  p.pitch_swing_deg = 4;
+  EXPECT_NEAR(sim::orbit_clearance_m(p, half), 0.5 - norm(half), 1e-3);
+  // Only turns above that direction: nearest on the lowest angle (here 50 - 4 degrees).
+  p.ring_pitch_deg = {50, 70};
+  const double c = sim::orbit_clearance_m(p, half);
+  p.ring_pitch_deg = {46};
+  p.pitch_swing_deg = 0;
+  EXPECT_NEAR(c, sim::orbit_clearance_m(p, half), 1e-9);
+  // Every pose of the real path keeps the clearance, give or take its distance swing and tremor.
+  p.ring_pitch_deg = {15, 45};
+  p.pitch_swing_deg = 4;
+  p.frames = 300;
+  p.target_world = {0.1, 0.9, -0.2};
+  const double need = sim::orbit_clearance_m(p, half);
+  for (const auto& pose : sim::orbit_trajectory(p)) {
+    const Vec3d e = pose.T_world_camera.t - p.target_world;
+    const double dx = std::max(0.0, std::abs(e.x) - half.x), dy = std::max(0.0, std::abs(e.y) - half.y),
+                 dz = std::max(0.0, std::abs(e.z) - half.z);
+    EXPECT_GE(std::sqrt(dx * dx + dy * dy + dz * dz), need - p.radius_swing * p.radius_m - 0.006);
+  }
+}
+
+TEST(Trajectory, RadiusForClearanceIsTheSmallestThatKeepsIt) {
+  sim::OrbitParams p;
+  const Vec3d half{0.1, 0.07, 0.05};
+  for (double pitch : {0.0, 27.0, 60.0, 85.0}) {
+    p.pitch_deg = pitch;
+    const double r = sim::radius_for_clearance(p, half, 0.25);
+    p.radius_m = r;
+    EXPECT_GE(sim::orbit_clearance_m(p, half), 0.25) << pitch;
+    p.radius_m = r - 0.002;
+    EXPECT_LT(sim::orbit_clearance_m(p, half), 0.25) << pitch;
+    EXPECT_LT(r, 0.25 + norm(half) + 0.002) << pitch;  // never beyond the box's corner plus the clearance
+  }
+}
+
 TEST(Trajectory, DeterministicPerSeed) {
   sim::OrbitParams p;
   p.frames = 20;

@@ -465,6 +465,35 @@ TEST(Simulate, RejectsBadOptionsAndMeshesLeavingNothing) {
   EXPECT_TRUE(fs::is_empty(tmp.path()));
 }
 
+TEST(Simulate, SteepTurnsKeepTheCameraAtArmsLength) {
+  // The automatic radius keeps 25 cm between the camera and the object's box in 3D: a turn
+  // looking almost straight down passes above a small object, at the usual 30-60 cm, not metres.
+  sftest::TempDir tmp("sim");
+  const Mesh mesh = simtest::icosphere(1, 1.0);
+  SimulateOptions o;
+  o.frames = 2;
+  o.size_m = 0.15;
+  for (const std::vector<double>& pitches : {std::vector<double>{27}, {15, 40}, {80}, {10, 75}}) {
+    o.pitch_deg = pitches;
+    const fs::path out = tmp / ("cap" + std::to_string(int(pitches.back())) + "-" + std::to_string(pitches.size()));
+    simulate_capture(mesh, out, o);
+    const double r = nlohmann::json::parse(slurp(out / "scanforge_sim.json")).at("orbit_radius_m").get<double>();
+    EXPECT_GE(r, 0.3) << pitches.back();
+    EXPECT_LE(r, 0.6) << pitches.back();
+  }
+  // A radius given by hand that would touch the object is refused, naming the angles.
+  o.pitch_deg = {15, 40};
+  o.orbit_radius_m = 0.1;
+  try {
+    simulate_capture(mesh, tmp / "near", o);
+    ADD_FAILURE() << "a 10 cm orbit around a 15 cm object was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("15,40 degrees"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("give at least"), std::string::npos) << e.what();
+  }
+  EXPECT_FALSE(fs::exists(tmp / "near"));
+}
+
 TEST(Simulate, SpotCowAtTwentyCentimetres) {
   SF_REQUIRE_SHARED(spot_path, "meshes/spot.obj");
   const Mesh spot = read_mesh(spot_path);
