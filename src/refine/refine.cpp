@@ -84,20 +84,61 @@ bool usable_depth(float d, const IntegrationParams& ip) { return d >= ip.min_dep
 
 TsdfSampler::TsdfSampler(const TsdfVolume& v, double mu, float min_weight)
     : vol_(v), mu_(mu), vs_(v.geometry().voxel_size_m), min_w_(min_weight), origin_(v.geometry().origin_m),
-      nx_(v.geometry().nx), ny_(v.geometry().ny), nz_(v.geometry().nz) {}
-
-Sample TsdfSampler::at(Vec3d p) const {
-  Vec3d g;
-  return at(p, g);
+      nx_(v.geometry().nx), ny_(v.geometry().ny), nz_(v.geometry().nz) {
+  // Per voxel first (bit set: weight not below min_w_), then per cell: the AND of its two
+  // voxel rows in each of y and z, and of each bit with its +x neighbour. Rows of nx bits are
+  // packed one after the other (bit x + nx (y + ny z)): a row starts anywhere in a word.
+  const std::size_t n = std::size_t(nx_) * std::size_t(ny_) * std::size_t(nz_), words = (n + 63) / 64;
+  std::vector<std::uint64_t> ok(words + 1, 0);
+  cell_ok_.assign(words + 1, 0);
+  const Voxel* vox = v.data();
+  const float mw = min_w_;
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, words), [&](const tbb::blocked_range<std::size_t>& r) {
+    for (std::size_t w = r.begin(); w != r.end(); ++w) {
+      const std::size_t b = 64 * w, e = std::min(n, b + 64);
+      std::uint64_t bits = 0;
+      for (std::size_t i = b; i < e; ++i) bits |= std::uint64_t(!(vox[i].weight < mw)) << (i - b);
+      ok[w] = bits;
+    }
+  });
+  if (nx_ < 2 || ny_ < 2 || nz_ < 2) return;
+  const std::size_t sy = std::size_t(nx_), sz = std::size_t(nx_) * std::size_t(ny_);
+  auto bits64 = [&](std::size_t j) {  // bits j..j+63 of ok, j on a word boundary or not
+    const std::size_t wj = j >> 6, sh = j & 63;
+    return sh == 0 ? ok[wj] : (ok[wj] >> sh) | (ok[wj + 1] << (64 - sh));
+  };
+  // Cells of one row 64 at a time: the AND of the four voxel rows around them, each with its
+  // +x neighbour. A run of 64 cells straddles two words of cell_ok_, which other rows (other
+  // threads) may share at the row's ends: atomic ORs.
+  tbb::parallel_for(tbb::blocked_range<int>(0, nz_ - 1), [&](const tbb::blocked_range<int>& r) {
+    for (int z = r.begin(); z != r.end(); ++z)
+      for (int y = 0; y + 1 < ny_; ++y) {
+        const std::size_t row = sy * std::size_t(y) + sz * std::size_t(z), cells = std::size_t(nx_ - 1);
+        for (std::size_t x = 0; x < cells; x += 64) {
+          const std::size_t i = row + x, count = std::min<std::size_t>(64, cells - x);
+          std::uint64_t m = count == 64 ? ~std::uint64_t(0) : (std::uint64_t(1) << count) - 1;
+          for (const std::size_t j : {i, i + sy, i + sz, i + sy + sz}) m &= bits64(j) & bits64(j + 1);
+          if (!m) continue;
+          const std::size_t w = i >> 6, sh = i & 63;
+          __atomic_fetch_or(&cell_ok_[w], m << sh, __ATOMIC_RELAXED);
+          if (sh) __atomic_fetch_or(&cell_ok_[w + 1], m >> (64 - sh), __ATOMIC_RELAXED);
+        }
+      }
+  });
 }
 
-Sample TsdfSampler::at(Vec3d p, Vec3d& grad) const {
+template <bool kGradient, bool kCheckBits>
+Sample TsdfSampler::sample(Vec3d p, Vec3d* grad) const {
   Sample s;
-  grad = {0, 0, 0};
+  if (kGradient) *grad = {0, 0, 0};
   const double gx = (p.x - origin_.x) / vs_, gy = (p.y - origin_.y) / vs_, gz = (p.z - origin_.z) / vs_;
   if (!(gx >= 0) || !(gy >= 0) || !(gz >= 0)) return s;
   const int ix = int(gx), iy = int(gy), iz = int(gz);
   if (ix + 1 >= nx_ || iy + 1 >= ny_ || iz + 1 >= nz_) return s;
+  if (kCheckBits) {
+    const std::size_t i = std::size_t(ix) + std::size_t(nx_) * (std::size_t(iy) + std::size_t(ny_) * std::size_t(iz));
+    if (!((cell_ok_[i >> 6] >> (i & 63)) & 1u)) return s;
+  }
   const double fx = gx - ix, fy = gy - iy, fz = gz - iz;
   double v[2][2][2];
   float wmin = std::numeric_limits<float>::infinity();
@@ -115,15 +156,21 @@ Sample TsdfSampler::at(Vec3d p, Vec3d& grad) const {
   s.tsdf = float(c0 * (1 - fz) + c1 * fz);
   s.weight = wmin;
   s.valid = wmin >= min_w_;
-  const double dx00 = v[0][0][1] - v[0][0][0], dx01 = v[0][1][1] - v[0][1][0];
-  const double dx10 = v[1][0][1] - v[1][0][0], dx11 = v[1][1][1] - v[1][1][0];
-  const double ddx = (dx00 * (1 - fy) + dx01 * fy) * (1 - fz) + (dx10 * (1 - fy) + dx11 * fy) * fz;
-  const double ddy = (c01 - c00) * (1 - fz) + (c11 - c10) * fz;
-  const double ddz = c1 - c0;
-  const double k = mu_ / vs_;
-  grad = {ddx * k, ddy * k, ddz * k};
+  if (kGradient) {
+    const double dx00 = v[0][0][1] - v[0][0][0], dx01 = v[0][1][1] - v[0][1][0];
+    const double dx10 = v[1][0][1] - v[1][0][0], dx11 = v[1][1][1] - v[1][1][0];
+    const double ddx = (dx00 * (1 - fy) + dx01 * fy) * (1 - fz) + (dx10 * (1 - fy) + dx11 * fy) * fz;
+    const double ddy = (c01 - c00) * (1 - fz) + (c11 - c10) * fz;
+    const double ddz = c1 - c0;
+    const double k = mu_ / vs_;
+    *grad = {ddx * k, ddy * k, ddz * k};
+  }
   return s;
 }
+
+Sample TsdfSampler::at(Vec3d p) const { return sample<false, false>(p, nullptr); }
+Sample TsdfSampler::at(Vec3d p, Vec3d& grad) const { return sample<true, false>(p, &grad); }
+Sample TsdfSampler::confident_at(Vec3d p) const { return sample<false, true>(p, nullptr); }
 
 bool TsdfSampler::inside(Vec3d p, double margin) const {
   return p.x >= origin_.x + margin && p.y >= origin_.y + margin && p.z >= origin_.z + margin &&
@@ -260,8 +307,11 @@ OutlierStats reject_outliers(const TsdfSampler& model, Frame& f, const Integrati
         double t = t0, t_prev = 0, s_prev = 0;
         bool prev_free = false, found = false;
         double t_cross = 0;
+        // The model's own threshold: cells below it are answered without reading voxels.
+        const bool bits = prm.min_weight == model.min_weight();
         for (int step = 0; step < 100000 && t <= t_end; ++step) {
-          const Sample s = model.at(T.t + dir * t);
+          const Vec3d p = T.t + dir * t;
+          const Sample s = bits ? model.confident_at(p) : model.at(p);
           if (s.weight >= prm.min_weight) {
             if (s.tsdf <= 0 && prev_free) {
               t_cross = t_prev + (t - t_prev) * s_prev / (s_prev - double(s.tsdf));

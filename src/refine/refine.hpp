@@ -42,6 +42,12 @@ class TsdfSampler {
   bool clip_ray(Vec3d o, Vec3d dir, double& t0, double& t1) const;
   /// True when p lies inside the voxel-centre box shrunk by `margin` on every side.
   bool inside(Vec3d p, double margin) const;
+  float min_weight() const { return min_w_; }
+  /// at(p) without the gradient where the cell's eight voxels all have at least min_weight();
+  /// elsewhere an invalid sample of weight 0, answered from a bit per cell (built once by the
+  /// constructor) without reading the voxels. What a ray march asks most often: most of its
+  /// samples fall where the model has too little evidence.
+  Sample confident_at(Vec3d p) const;
 
  private:
   const TsdfVolume& vol_;
@@ -49,6 +55,11 @@ class TsdfSampler {
   float min_w_;
   Vec3d origin_;
   int nx_, ny_, nz_;
+  /// Bit x + nx (y + ny z): every voxel of the cell (x..x+1, y..y+1, z..z+1) has a weight not
+  /// below min_w_ (a NaN weight counts as enough, as in at()'s minimum).
+  std::vector<std::uint64_t> cell_ok_;
+  template <bool kGradient, bool kCheckBits>
+  Sample sample(Vec3d p, Vec3d* gradient) const;
 };
 
 struct PoseRefineParams {
