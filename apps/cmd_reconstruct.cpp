@@ -71,6 +71,9 @@ void register_fn(CLI::App& app) {
                                  "noise; default: on with --box (object scans), off without");
   sub->add_option("--outlier-sigmas", a->refine.outlier_sigmas, "Rejection threshold in robust sigmas")
       ->capture_default_str();
+  sub->add_flag("--reject-first-pass", a->refine.reject_in_first_pass,
+                "Also reject in the first pass, against the model of the frames before (measured less accurate; "
+                "the default until 2026-12-20)");
   sub->add_option("--drop-edges", a->refine.drop_edges_px,
                   "Drop pixels within N px of a depth discontinuity (flying pixels; 0 = keep)")
       ->capture_default_str();

@@ -51,6 +51,7 @@ LEVERS = [
     ("drop depth-edge pixels (--drop-edges 1)", ["--drop-edges", "1"]),
     ("outlier rejection off (--no-reject-outliers)", ["--no-reject-outliers"]),
     ("outlier rejection at 2 sigma", ["--outlier-sigmas", "2"]),
+    ("rejection in the first pass too (--reject-first-pass, the default until 2026-12-20)", ["--reject-first-pass"]),
     ("occupied band off (--behind 0)", ["--behind", "0"]),
     ("occupied band 2 mu (--behind 2)", ["--behind", "2"]),
     ("free-space band off (--front 0)", ["--front", "0"]),

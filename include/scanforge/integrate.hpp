@@ -51,7 +51,7 @@ struct IntegrationParams {
 /// absorb); pose refinement and edge dropping are off. When pose refinement or outlier
 /// rejection is on, the capture is fused twice: the first pass builds a model (aligning each
 /// frame to the model built so far), the second re-fuses every frame into a fresh volume,
-/// aligned to and checked against the first pass's model.
+/// aligned to and checked against the first pass's model, which has seen every frame.
 struct FrameRefineOptions {
   /// Frame-to-model alignment: each frame's pose is refined against the TSDF (point-to-plane
   /// on the signed distance field, as KinectFusion does with ICP) instead of trusting the
@@ -62,6 +62,10 @@ struct FrameRefineOptions {
   /// robust standard deviations of the frame's residuals.
   bool reject_outliers = true;
   double outlier_sigmas = 3.0;
+  /// Also judge each frame of the first pass against the model built so far (from the frames
+  /// before it) and fuse only what it does not contradict. Off: measured less accurate, and
+  /// slower (docs/ACCURACY.md, "Rejection in the first pass"); the default until 2026-12-20.
+  bool reject_in_first_pass = false;
   /// Drop pixels within this many pixels of a depth discontinuity (0 = keep): flying pixels.
   int drop_edges_px = 0;
   bool enabled() const { return refine_poses || reject_outliers || drop_edges_px > 0; }

@@ -501,7 +501,7 @@ std::unique_ptr<Integrator> fuse_capture(CaptureSource& src, const FrameRefineOp
     if (passes == 1) original = f.depth_m;
     st.edge_pixels_dropped += drop_depth_edges(f, o.drop_edges_px);
     Rigid3d T = correction * f.T_world_camera;
-    if (passes == 2 && idx > 0) {
+    if (passes == 2 && idx > 0 && (o.refine_poses || (o.reject_outliers && o.reject_in_first_pass))) {
       const TsdfSampler model(integ->volume(), mu, prp.min_weight);
       if (o.refine_poses) {
         const PoseRefineResult r = refine_pose(model, f, T, pivot, ip, prp);
@@ -510,7 +510,7 @@ std::unique_ptr<Integrator> fuse_capture(CaptureSource& src, const FrameRefineOp
           correction = T * capture_pose.back().inverse();
         }
       }
-      if (o.reject_outliers) {
+      if (o.reject_outliers && o.reject_in_first_pass) {
         f.T_world_camera = T;
         (void)reject_outliers(model, f, ip, orp);
       }

@@ -8,10 +8,12 @@
 #include <cmath>
 #include <functional>
 #include <limits>
+#include <memory>
 #include <random>
 #include <vector>
 
 #include "refine/refine.hpp"
+#include "scanforge/capture.hpp"
 #include "scanforge/frame.hpp"
 #include "scanforge/geometry.hpp"
 #include "scanforge/integrate.hpp"
@@ -296,6 +298,81 @@ TEST(RefinePose, AlignsAPerturbedPoseToACornerOfThreeWalls) {
   // At the true pose there is nothing to correct.
   const refine::PoseRefineResult r0 = refine::refine_pose(model, f, truth, {0, 0, 0.4}, ip);
   EXPECT_LT(norm(r0.T_world_camera.t - truth.t), 0.0003);
+}
+
+}  // namespace
+
+namespace {
+
+/// An integrator that only records the depth images it is given; its model is the wall.
+class RecordingIntegrator final : public Integrator {
+ public:
+  RecordingIntegrator(const TsdfVolume& model, IntegrationParams ip, std::vector<std::vector<float>>* log)
+      : model_(model), ip_(ip), log_(log) {}
+  std::size_t integrate(const Frame& f) override {
+    log_->push_back(f.depth_m);
+    return 1;
+  }
+  std::size_t total_updates() override { return log_->size(); }
+  const TsdfVolume& volume() override { return model_; }
+  Device device() const override { return Device::cpu; }
+  const IntegrationParams& params() const override { return ip_; }
+
+ private:
+  const TsdfVolume& model_;
+  IntegrationParams ip_;
+  std::vector<std::vector<float>>* log_;
+};
+
+/// Frames of the wall, every tenth pixel seeing 7 cm through it.
+class WallFrames final : public CaptureSource {
+ public:
+  explicit WallFrames(std::size_t n) : n_(n) { info_.frames_listed = info_.frames_usable = n; }
+  const CaptureInfo& info() const override { return info_; }
+  bool next(Frame& out) override {
+    if (i_ == n_) return false;
+    out = blank_frame(Rigid3d::identity());
+    out.index = i_++;
+    for (std::size_t p = 0; p < out.depth_m.size(); ++p) out.depth_m[p] = float(p % 10 == 3 ? kWall + 0.07 : kWall);
+    return true;
+  }
+  void rewind() override { i_ = 0; }
+
+ private:
+  CaptureInfo info_;
+  std::size_t n_, i_ = 0;
+};
+
+std::size_t zeros(const std::vector<float>& d) { return std::size_t(std::count(d.begin(), d.end(), 0.0f)); }
+
+TEST(FuseCapture, FirstPassFusesEveryDepthUnlessAskedToRejectThere) {
+  const WallScene scene;
+  for (bool first_pass : {false, true}) {
+    std::vector<std::vector<float>> log[2];
+    int made = 0;
+    WallFrames src(4);
+    FrameRefineOptions o;
+    o.reject_outliers = true;
+    o.reject_in_first_pass = first_pass;
+    refine::FusionStats st;
+    (void)refine::fuse_capture(
+        src, o, scene.ip,
+        [&] { return std::make_unique<RecordingIntegrator>(scene.volume, scene.ip, &log[std::min(made++, 1)]); },
+        {}, {}, &st);
+    ASSERT_EQ(made, 2);
+    ASSERT_EQ(log[0].size(), 4u);
+    ASSERT_EQ(log[1].size(), 4u);
+    EXPECT_EQ(st.passes, 2);
+    for (std::size_t k = 0; k < 4; ++k) {
+      // Pass 2 judges every frame against the first pass's model (here the wall): the
+      // see-through depths go, in the part of the frame that the model has seen.
+      EXPECT_GT(zeros(log[1][k]), 50u) << k;
+      // Pass 1 fuses every depth as read, unless asked to judge each frame after the first.
+      if (first_pass && k > 0) EXPECT_EQ(zeros(log[0][k]), zeros(log[1][k])) << k;
+      else EXPECT_EQ(zeros(log[0][k]), 0u) << "pass 1, frame " << k << (first_pass ? " (the first)" : "");
+    }
+    EXPECT_GT(st.rejected_share, 0.0);
+  }
 }
 
 }  // namespace
