@@ -214,15 +214,17 @@ SimulateReport simulate_capture(const Mesh& mesh, const fs::path& out_dir, const
   constexpr double kAutoClearanceM = 0.25, kMinClearanceM = 0.05;
   double radius = options.orbit_radius_m;
   if (radius == 0) {
-    radius = std::max(std::clamp(0.3 + options.size_m, 0.3, 0.6), sim::radius_for_clearance(orbit, half, kAutoClearanceM));
+    radius = std::max(std::clamp(0.3 + options.size_m, 0.3, 0.6),
+                      sim::radius_for_clearance(orbit, half, kAutoClearanceM));
   } else {
     orbit.radius_m = radius;
     const double clearance = sim::orbit_clearance_m(orbit, half);
     if (clearance < kMinClearanceM) {
-      const std::vector<double> rings = options.pitch_deg.empty() ? std::vector<double>{orbit.pitch_deg} : options.pitch_deg;
+      const std::vector<double> rings =
+          options.pitch_deg.empty() ? std::vector<double>{orbit.pitch_deg} : options.pitch_deg;
       bad_option(fmt::format("orbit radius {} m would put the camera inside or against the object at the "
-                             "viewing angle(s) {} degrees (it comes within {:.3f} m of the object's box, which is {:.3f} x "
-                             "{:.3f} x {:.3f} m); give at least {:.3f} m or 0",
+                             "viewing angle(s) {} degrees (it comes within {:.3f} m of the object's box, "
+                             "which is {:.3f} x {:.3f} x {:.3f} m); give at least {:.3f} m or 0",
                              radius, fmt::join(rings, ","), clearance, 2 * half.x, 2 * half.y, 2 * half.z,
                              sim::radius_for_clearance(orbit, half, kMinClearanceM)));
     }
