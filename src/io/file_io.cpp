@@ -277,15 +277,14 @@ TemporaryFolder::TemporaryFolder(const fs::path& path) : path_(path) {
   std::memcpy(registered_, p.c_str(), p.size() + 1);
   std::memcpy(registered_ + p.size() + 1, p.c_str(), p.size());
   std::memcpy(registered_ + 2 * p.size() + 1, "-rm", 4);
-  bool registered = false;
   for (auto& s : g_pending_folders) {
     char* expected = nullptr;
     if (s.compare_exchange_strong(expected, registered_)) {
-      registered = true;
+      in_registry_ = true;
       break;
     }
   }
-  if (!registered) {  // more temporary folders at once than there are slots
+  if (!in_registry_) {  // more temporary folders at once than there are slots
     errno_ = EMFILE;
     return;
   }
@@ -313,7 +312,8 @@ bool unregister_folder(char* p) {
 }  // namespace
 
 TemporaryFolder::~TemporaryFolder() {
-  if (unregister_folder(registered_)) ::free(registered_);
+  // Still registered and a handler took it: it may be using the name, and the process is ending.
+  if (!in_registry_ || unregister_folder(registered_)) ::free(registered_);
 }
 
 bool TemporaryFolder::rename_into_place(const fs::path& target, std::error_code& ec) {
@@ -324,7 +324,7 @@ bool TemporaryFolder::rename_into_place(const fs::path& target, std::error_code&
     if (::rename(path_.c_str(), target.c_str()) != 0) {
       failed = errno;
     } else {
-      unregister_folder(registered_);  // in place: no longer a temporary
+      if (unregister_folder(registered_)) in_registry_ = false;  // in place: no longer a temporary
     }
   }
   ec = failed ? std::error_code(failed, std::generic_category()) : std::error_code();

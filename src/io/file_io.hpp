@@ -89,6 +89,7 @@ class TemporaryFolder {
  private:
   std::filesystem::path path_;
   char* registered_ = nullptr;
+  bool in_registry_ = false;  ///< registered_ is in the handlers' registry
   int errno_ = 0;
 };
 
