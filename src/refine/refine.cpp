@@ -82,9 +82,10 @@ bool usable_depth(float d, const IntegrationParams& ip) { return d >= ip.min_dep
 // ---------------------------------------------------------------------------------------
 // Sampler
 
-TsdfSampler::TsdfSampler(const TsdfVolume& v, double mu, float min_weight)
+TsdfSampler::TsdfSampler(const TsdfVolume& v, double mu, float min_weight, bool cell_bits)
     : vol_(v), mu_(mu), vs_(v.geometry().voxel_size_m), min_w_(min_weight), origin_(v.geometry().origin_m),
       nx_(v.geometry().nx), ny_(v.geometry().ny), nz_(v.geometry().nz) {
+  if (!cell_bits) return;
   // Per voxel first (bit set: weight not below min_w_), then per cell: the AND of its two
   // voxel rows in each of y and z, and of each bit with its +x neighbour. Rows of nx bits are
   // packed one after the other (bit x + nx (y + ny z)): a row starts anywhere in a word.
@@ -136,7 +137,7 @@ Sample TsdfSampler::sample(Vec3d p, Vec3d* grad) const {
   const int ix = int(gx), iy = int(gy), iz = int(gz);
   if (ix + 1 >= nx_ || iy + 1 >= ny_ || iz + 1 >= nz_) return s;
   if (kCheckBits) {
-    const std::size_t i = std::size_t(ix) + std::size_t(nx_) * (std::size_t(iy) + std::size_t(ny_) * std::size_t(iz));
+    const std::size_t i = vol_.index(ix, iy, iz);
     if (!((cell_ok_[i >> 6] >> (i & 63)) & 1u)) return s;
   }
   const double fx = gx - ix, fy = gy - iy, fz = gz - iz;
@@ -170,7 +171,9 @@ Sample TsdfSampler::sample(Vec3d p, Vec3d* grad) const {
 
 Sample TsdfSampler::at(Vec3d p) const { return sample<false, false>(p, nullptr); }
 Sample TsdfSampler::at(Vec3d p, Vec3d& grad) const { return sample<true, false>(p, &grad); }
-Sample TsdfSampler::confident_at(Vec3d p) const { return sample<false, true>(p, nullptr); }
+Sample TsdfSampler::confident_at(Vec3d p) const {
+  return has_cell_bits() ? sample<false, true>(p, nullptr) : sample<false, false>(p, nullptr);
+}
 
 bool TsdfSampler::inside(Vec3d p, double margin) const {
   return p.x >= origin_.x + margin && p.y >= origin_.y + margin && p.z >= origin_.z + margin &&
@@ -292,6 +295,8 @@ OutlierStats reject_outliers(const TsdfSampler& model, Frame& f, const Integrati
   std::vector<float> residual(n, 0.0f), predicted(n, 0.0f);
   const double mu = model.truncation(), vs = model.voxel();
   const Rigid3d& T = f.T_world_camera;
+  // The model's own threshold: cells below it are answered without reading voxels.
+  const bool bits = model.has_cell_bits() && prm.min_weight == model.min_weight();
   tbb::parallel_for(tbb::blocked_range<int>(0, f.height), [&](const tbb::blocked_range<int>& rows) {
     for (int v = rows.begin(); v < rows.end(); ++v)
       for (int u = 0; u < f.width; ++u) {
@@ -307,8 +312,6 @@ OutlierStats reject_outliers(const TsdfSampler& model, Frame& f, const Integrati
         double t = t0, t_prev = 0, s_prev = 0;
         bool prev_free = false, found = false;
         double t_cross = 0;
-        // The model's own threshold: cells below it are answered without reading voxels.
-        const bool bits = prm.min_weight == model.min_weight();
         for (int step = 0; step < 100000 && t <= t_end; ++step) {
           const Vec3d p = T.t + dir * t;
           const Sample s = bits ? model.confident_at(p) : model.at(p);
@@ -473,6 +476,7 @@ std::unique_ptr<Integrator> fuse_capture(CaptureSource& src, const FrameRefineOp
                                          const PassProgress& progress, FusionStats* stats_out) {
   FusionStats st;
   const int passes = (o.refine_poses || o.reject_outliers) ? 2 : 1;
+  const bool judge_first = o.reject_outliers && o.reject_in_first_pass;  // rejection in pass 1 too
   st.passes = passes;
   const std::size_t total = std::max<std::size_t>(1, src.info().frames_usable);
   std::vector<Rigid3d> capture_pose, pose;
@@ -501,8 +505,8 @@ std::unique_ptr<Integrator> fuse_capture(CaptureSource& src, const FrameRefineOp
     if (passes == 1) original = f.depth_m;
     st.edge_pixels_dropped += drop_depth_edges(f, o.drop_edges_px);
     Rigid3d T = correction * f.T_world_camera;
-    if (passes == 2 && idx > 0 && (o.refine_poses || (o.reject_outliers && o.reject_in_first_pass))) {
-      const TsdfSampler model(integ->volume(), mu, prp.min_weight);
+    if (passes == 2 && idx > 0 && (o.refine_poses || judge_first)) {
+      const TsdfSampler model(integ->volume(), mu, prp.min_weight, judge_first);
       if (o.refine_poses) {
         const PoseRefineResult r = refine_pose(model, f, T, pivot, ip, prp);
         if (r.refined) {
@@ -510,7 +514,7 @@ std::unique_ptr<Integrator> fuse_capture(CaptureSource& src, const FrameRefineOp
           correction = T * capture_pose.back().inverse();
         }
       }
-      if (o.reject_outliers && o.reject_in_first_pass) {
+      if (judge_first) {
         f.T_world_camera = T;
         (void)reject_outliers(model, f, ip, orp);
       }
@@ -530,7 +534,7 @@ std::unique_ptr<Integrator> fuse_capture(CaptureSource& src, const FrameRefineOp
   if (passes == 2) {
     // Pass 2: every frame again, into a fresh volume, against the whole first-pass model.
     std::unique_ptr<Integrator> first = std::move(integ);
-    const TsdfSampler model(first->volume(), mu, prp.min_weight);
+    const TsdfSampler model(first->volume(), mu, prp.min_weight, o.reject_outliers);
     integ = make();
     src.rewind();
     idx = 0;

@@ -30,7 +30,9 @@ struct Sample {
 
 class TsdfSampler {
  public:
-  TsdfSampler(const TsdfVolume& volume, double truncation_m, float min_weight);
+  /// `cell_bits`: also build the per-cell bits confident_at() answers from (one pass over the
+  /// volume); without them confident_at() is at().
+  TsdfSampler(const TsdfVolume& volume, double truncation_m, float min_weight, bool cell_bits = true);
   Sample at(Vec3d p_world) const;
   /// As at(), plus the gradient of tsdf * mu (metres per metre; about a unit normal near the
   /// surface), from the trilinear interpolant of the cell.
@@ -43,6 +45,7 @@ class TsdfSampler {
   /// True when p lies inside the voxel-centre box shrunk by `margin` on every side.
   bool inside(Vec3d p, double margin) const;
   float min_weight() const { return min_w_; }
+  bool has_cell_bits() const { return !cell_ok_.empty(); }
   /// at(p) without the gradient where the cell's eight voxels all have at least min_weight();
   /// elsewhere an invalid sample of weight 0, answered from a bit per cell (built once by the
   /// constructor) without reading the voxels. What a ray march asks most often: most of its

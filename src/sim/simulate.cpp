@@ -220,12 +220,10 @@ SimulateReport simulate_capture(const Mesh& mesh, const fs::path& out_dir, const
     orbit.radius_m = radius;
     const double clearance = sim::orbit_clearance_m(orbit, half);
     if (clearance < kMinClearanceM) {
-      const std::vector<double> rings =
-          options.pitch_deg.empty() ? std::vector<double>{orbit.pitch_deg} : options.pitch_deg;
       bad_option(fmt::format("orbit radius {} m would put the camera inside or against the object at the "
                              "viewing angle(s) {} degrees (it comes within {:.3f} m of the object's box, "
                              "which is {:.3f} x {:.3f} x {:.3f} m); give at least {:.3f} m or 0",
-                             radius, fmt::join(rings, ","), clearance, 2 * half.x, 2 * half.y, 2 * half.z,
+                             radius, fmt::join(sim::turn_pitches_deg(orbit), ","), clearance, 2 * half.x, 2 * half.y, 2 * half.z,
                              sim::radius_for_clearance(orbit, half, kMinClearanceM)));
     }
   }
@@ -296,8 +294,8 @@ SimulateReport simulate_capture(const Mesh& mesh, const fs::path& out_dir, const
       if (seen[t].load(std::memory_order_relaxed)) visible.triangles.push_back(scene.object_world.triangles[t]);
     triangles_seen = visible.triangles.size();
     if (!visible.triangles.empty()) write_mesh(tmp / "ground_truth_visible.ply", visible, MeshFormat::ply);
-    const std::vector<double> pitches = options.pitch_deg.empty() ? std::vector<double>{orbit.pitch_deg} : options.pitch_deg;
-    io::write_file_atomic(tmp / "scanforge_sim.json", truth_json(scene, options, radius, pitches, triangles_seen));
+    io::write_file_atomic(tmp / "scanforge_sim.json",
+                          truth_json(scene, options, radius, sim::turn_pitches_deg(orbit), triangles_seen));
     fsync_folder(tmp / "depth");
     fsync_folder(tmp / "confidence");
     fsync_folder(tmp);

@@ -92,7 +92,7 @@ std::vector<CameraPose> orbit_trajectory(const OrbitParams& p) {
   const double radius_phase = rng.uniform(0, 2 * kPi);
   const double speed_phase = rng.uniform(0, 2 * kPi);
   const double deg = kPi / 180;
-  const std::vector<double> rings = p.ring_pitch_deg.empty() ? std::vector<double>{p.pitch_deg} : p.ring_pitch_deg;
+  const std::vector<double> rings = turn_pitches_deg(p);
   const int turns = int(rings.size());
   const double wobble = std::clamp(p.speed_wobble, 0.0, 0.9);
   const int wobble_cycles = 2 * turns + 1;
@@ -133,9 +133,13 @@ std::vector<CameraPose> orbit_trajectory(const OrbitParams& p) {
   return poses;
 }
 
+std::vector<double> turn_pitches_deg(const OrbitParams& p) {
+  return p.ring_pitch_deg.empty() ? std::vector<double>{p.pitch_deg} : p.ring_pitch_deg;
+}
+
 double orbit_clearance_m(const OrbitParams& p, const Vec3d& h) {
   const double deg = kPi / 180;
-  const std::vector<double> rings = p.ring_pitch_deg.empty() ? std::vector<double>{p.pitch_deg} : p.ring_pitch_deg;
+  const std::vector<double> rings = turn_pitches_deg(p);
   const auto [lo, hi] = std::minmax_element(rings.begin(), rings.end());
   const double swing = std::abs(p.pitch_swing_deg);
   const double pitch_lo = std::max(-90.0, *lo - swing), pitch_hi = std::min(90.0, *hi + swing);

@@ -42,6 +42,9 @@ struct OrbitParams {
 /// The orbit's poses (frames of them, spread over all turns), starting on the target's +Z side.
 std::vector<CameraPose> orbit_trajectory(const OrbitParams& params);
 
+/// The mean viewing angle of each turn (degrees down): ring_pitch_deg, or pitch_deg alone.
+std::vector<double> turn_pitches_deg(const OrbitParams& params);
+
 /// The smallest distance (metres) from the camera's nominal path (no tremor, the mean distance
 /// radius_m) to an axis-aligned box of half extents `box_half` centred on the target, over
 /// every direction of the orbit and every viewing angle its turns reach (each turn's angle
