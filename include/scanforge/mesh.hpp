@@ -86,5 +86,7 @@ std::string to_json(const MeshCheckReport& report);
 
 /// Applies p' = scale * (T * p) to positions and rotates normals. Returns a new mesh.
 Mesh transformed(const Mesh& mesh, const Rigid3d& T, double scale = 1.0);
+/// The same, in the given mesh's own arrays (no second copy of a large mesh in memory).
+Mesh transformed(Mesh&& mesh, const Rigid3d& T, double scale = 1.0);
 
 }  // namespace scanforge

@@ -78,6 +78,11 @@ struct FinishOptions {
   Rigid3d T_world_volume = Rigid3d::identity();
   Vec3d up_in_volume{0, 1, 0};      ///< "up" in volume coordinates, for the printer frame
   bool verify = true;               ///< re-check the final (float, file-unit) mesh before writing
+  /// When set, called once the extraction is done, before the mesh is transformed, checked and
+  /// written; finish_volume does not touch the volume after it, so a caller that owns the volume
+  /// can free it there. The finish then never holds the volume and the written mesh's check at
+  /// the same time: its peak memory is the larger of the two, not their sum.
+  std::function<void()> release_volume;
 };
 
 struct FinishReport {
@@ -88,7 +93,8 @@ struct FinishReport {
 };
 
 /// Volume -> closed mesh -> file (atomic). Throws no_surface, io, or internal (if the final
-/// check finds a defect, nothing is written).
+/// check finds a defect, nothing is written). options.release_volume, when set, is called once
+/// the extraction succeeded (not when it throws).
 FinishReport finish_volume(const TsdfVolume& volume, const FinishOptions& options);
 
 struct RemeshOptions {

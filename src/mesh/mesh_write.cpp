@@ -9,6 +9,7 @@
 #include <cctype>
 #include <charconv>
 #include <functional>
+#include <utility>
 
 #include "io/file_io.hpp"
 #include "mesh/mesh_io_internal.hpp"
@@ -245,12 +246,17 @@ void write_mesh(const std::filesystem::path& path, const Mesh& mesh, MeshFormat 
 Mesh transformed(const Mesh& mesh, const Rigid3d& T, double scale) {
   Mesh out;
   out.triangles = mesh.triangles;
-  out.positions.resize(mesh.positions.size());
-  for (std::size_t i = 0; i < mesh.positions.size(); ++i) out.positions[i] = to_f((T * to_d(mesh.positions[i])) * scale);
-  out.normals.resize(mesh.normals.size());
+  out.positions = mesh.positions;
+  out.normals = mesh.normals;
+  return transformed(std::move(out), T, scale);
+}
+
+Mesh transformed(Mesh&& mesh, const Rigid3d& T, double scale) {
+  Mesh out = std::move(mesh);
+  for (Vec3f& p : out.positions) p = to_f((T * to_d(p)) * scale);
   // A negative scale is a point reflection: it turns surfaces inside out, so normals follow.
   const double s = scale < 0 ? -1.0 : 1.0;
-  for (std::size_t i = 0; i < mesh.normals.size(); ++i) out.normals[i] = to_f((T.R * to_d(mesh.normals[i])) * s);
+  for (Vec3f& n : out.normals) n = to_f((T.R * to_d(n)) * s);
   return out;
 }
 

@@ -77,13 +77,11 @@ FinishReport finish_volume(const TsdfVolume& volume, const FinishOptions& opt) {
   rep.extraction = ex.stats;
   rep.device = to_string(extraction_device(opt.device));
 
+  if (opt.release_volume) opt.release_volume();  // `volume` is not read after this
+
   auto t1 = Clock::now();
-  Mesh out;
-  if (opt.world_frame) {
-    out = transformed(ex.mesh, opt.T_world_volume, 1.0);
-  } else {
-    out = transformed(ex.mesh, printer_transform(ex.mesh, opt.up_in_volume), 1000.0);
-  }
+  const Rigid3d T = opt.world_frame ? opt.T_world_volume : printer_transform(ex.mesh, opt.up_in_volume);
+  Mesh out = transformed(std::move(ex.mesh), T, opt.world_frame ? 1.0 : 1000.0);
   if (opt.verify)
     pipeline_detail::write_verified_mesh(opt.output, out, fmt);
   else
@@ -97,7 +95,12 @@ FinishReport finish_volume(const TsdfVolume& volume, const FinishOptions& opt) {
 FinishReport remesh(const RemeshOptions& opt) {
   (void)mesh_format_from_path(opt.finish.output);
   TsdfVolume vol = load_volume(opt.volume, opt.limits);
-  return finish_volume(vol, opt.finish);
+  FinishOptions fo = opt.finish;
+  fo.release_volume = [&vol, release = opt.finish.release_volume] {
+    vol = TsdfVolume();
+    if (release) release();
+  };
+  return finish_volume(vol, fo);
 }
 
 }  // namespace scanforge

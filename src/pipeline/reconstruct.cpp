@@ -186,6 +186,9 @@ ReconstructReport reconstruct(const ReconstructOptions& opt, const ProgressFn& p
   fo.world_frame = opt.world_frame;
   fo.up_in_volume = rep.capture.world_up ? *rep.capture.world_up : up_from_sum(up_sum);
   if (fo.extraction.support_face < 0) fo.extraction.support_face = support_face_for_up(fo.up_in_volume);
+  // The integrator (and with it the volume, on the host or the GPU) is freed once the mesh is
+  // extracted, before the mesh is transformed, checked and written.
+  fo.release_volume = [&integrator] { integrator.reset(); };
   if (progress) progress("extract", 0.0);
   FinishReport fr = finish_volume(vol, fo);
   if (progress) progress("write", 1.0);

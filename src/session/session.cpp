@@ -455,6 +455,12 @@ std::filesystem::path ScanSession::finish(const std::filesystem::path& output, b
     fr.extract_s = std::chrono::duration<double>(Clock::now() - t0).count();
     fr.extraction = ex.stats;
     fr.device = to_string(extraction_device(s.opt.device));
+    {
+      // The volume is not needed past the extraction: freed before the mesh is transformed,
+      // checked and written, so those never hold memory next to it.
+      std::lock_guard<std::mutex> lk(s.work);
+      s.release_volume();
+    }
     progress(0.6);
     // The object as reconstructed, in the box frame (the volume's): what the orbit showed of
     // its extent, including the back the box fit could only bound.
@@ -475,9 +481,8 @@ std::filesystem::path ScanSession::finish(const std::filesystem::path& output, b
     }
     progress(0.65);
     const auto t1 = Clock::now();
-    Mesh out = s.opt.world_frame ? transformed(ex.mesh, box.T_world_box, 1.0)
-                                 : transformed(ex.mesh, printer_transform(ex.mesh, Vec3d{0, 0, 1}), 1000.0);
-    ex.mesh = Mesh{};
+    const Rigid3d T = s.opt.world_frame ? box.T_world_box : printer_transform(ex.mesh, Vec3d{0, 0, 1});
+    Mesh out = transformed(std::move(ex.mesh), T, s.opt.world_frame ? 1.0 : 1000.0);
     progress(0.7);
     pipeline_detail::write_verified_mesh(output, out, fmt);  // checked while written
     fr.write_s = std::chrono::duration<double>(Clock::now() - t1).count();

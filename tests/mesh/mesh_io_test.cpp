@@ -570,6 +570,30 @@ TEST(MeshTransform, RotationTranslationScale) {
   EXPECT_NEAR(mirrored.normals[0].x, -m.normals[0].x, 1e-7);
 }
 
+TEST(MeshTransform, InPlaceGivesTheSameBitsInTheSameArrays) {
+  Mesh m = make_cube();
+  for (const auto& p : m.positions) m.normals.push_back(to_f(normalized(to_d(p) - Vec3d{0.5, 0.5, 0.5})));
+  Rigid3d T;
+  T.R = quat_to_matrix(0.1, -0.2, 0.3, std::sqrt(0.86));  // a unit quaternion
+  T.t = {0.25, -2, 7};
+  for (double scale : {1000.0, -1.0}) {
+    const Mesh copied = transformed(m, T, scale);
+    Mesh src = m;
+    const Vec3f* storage = src.positions.data();
+    const Mesh moved = transformed(std::move(src), T, scale);
+    EXPECT_EQ(moved.positions.data(), storage) << "no second copy of the positions";
+    ASSERT_EQ(moved.positions.size(), copied.positions.size());
+    ASSERT_EQ(moved.normals.size(), copied.normals.size());
+    EXPECT_EQ(moved.triangles, copied.triangles);
+    for (std::size_t i = 0; i < copied.positions.size(); ++i) {
+      for (int a = 0; a < 3; ++a) {
+        EXPECT_EQ(moved.positions[i][a], copied.positions[i][a]);
+        EXPECT_EQ(moved.normals[i][a], copied.normals[i][a]);
+      }
+    }
+  }
+}
+
 TEST(MeshIo, MutatedFilesGiveAMeshOrAnError) {
   // Random byte edits, truncations and insertions on valid files of every format: the decoder
   // must return a well-formed mesh (indices in range, finite coordinates) or throw Error.
