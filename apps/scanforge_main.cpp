@@ -71,10 +71,28 @@ int main(int argc, char** argv) {
   auto& fs = cli::factories();
   std::sort(fs.begin(), fs.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
   for (auto& f : fs) f.second(app);
+  if (argc > 1 && argv[1][0] != '-') {
+    std::string names;
+    bool known = false;
+    for (const CLI::App* sub : app.get_subcommands({})) {
+      known = known || sub->check_name(argv[1]);
+      names += (names.empty() ? "" : ", ") + sub->get_name();
+    }
+    if (!known) {  // CLI11 would only say that a subcommand is required
+      cli::print_error(std::string("unknown command '") + argv[1] + "' (commands: " + names + "; see scanforge --help)");
+      return 2;
+    }
+  }
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
-    return app.exit(e);
+    if (e.get_exit_code() == 0) return app.exit(e);  // --help, --help-all, --version
+    // A command line that does not parse is bad input like any other (exit code 2, one
+    // `scanforge: error:` line), not CLI11's own exit codes (100 and up).
+    std::string where = "scanforge";
+    for (const CLI::App* sub : app.get_subcommands()) where += " " + sub->get_name();
+    cli::print_error(std::string(e.what()) + " (see " + where + " --help)");
+    return 2;
   }
   try {
     for (CLI::App* sub : app.get_subcommands()) {

@@ -1,6 +1,7 @@
 // End-to-end: the CLI as a user runs it, from `simulate` to a printable STL, plus bad input.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <fstream>
 #include <nlohmann/json.hpp>
 
@@ -133,6 +134,33 @@ TEST(Cli, AFailedRunNeverDamagesAnExistingOutput) {
   std::string s;
   std::getline(in, s);
   EXPECT_EQ(s, "precious");
+}
+
+TEST(Cli, ACommandLineThatDoesNotParseIsBadInputWithExitCodeTwo) {
+  sftest::TempDir tmp("sf-cli-parse");
+  const std::string o = (tmp / "out.stl").string();
+  struct Case {
+    std::string args, must_mention;
+  };
+  const std::vector<Case> cases = {
+      {"reconstruct " + spot_capture().string() + " -o " + o + " --voxel abc", "--voxel"},
+      {"reconstruct " + spot_capture().string() + " -o " + o + " --frobnicate", "--frobnicate"},
+      {"reconstruct -o " + o, "INPUT"},
+      {"frobnicate", "frobnicate"},
+      {"", "subcommand"},
+      {"mesh " + (tmp / "v.npy").string() + " -o " + o + " --threads many", "--threads"},
+  };
+  for (const auto& c : cases) {
+    std::string out;
+    EXPECT_EQ(run_command(cli() + " " + c.args, &out), 2) << c.args << "\n" << out;
+    EXPECT_EQ(out.rfind("scanforge: error: ", 0), 0u) << c.args << "\n" << out;
+    EXPECT_EQ(std::count(out.begin(), out.end(), '\n'), 1) << "one line: " << out;
+    EXPECT_NE(out.find(c.must_mention), std::string::npos) << c.args << "\n" << out;
+    EXPECT_FALSE(fs::exists(o)) << c.args;
+  }
+  std::string out;
+  EXPECT_EQ(run_command(cli() + " --version", &out), 0) << out;
+  EXPECT_NE(out.find("scanforge"), std::string::npos) << out;
 }
 
 TEST(Cli, HelpOnEverySubcommand) {
