@@ -92,9 +92,13 @@ def loadavg():
 # ---------------------------------------------------------------------------------------------
 # Cases
 
+def wants(args, key):
+    return not args.only or key in args.only.split(",")
+
+
 def cases(args, sim_dir):
     data = args.data
-    sim_json = json.load(open(os.path.join(sim_dir, "scanforge_sim.json")))
+    sim_json = json.load(open(os.path.join(sim_dir, "scanforge_sim.json"))) if sim_dir else {"suggested_box": None}
     c = [
         {"key": "object", "label": "simulated bunny, 30 cm, 150 frames 256x192, 2 mm voxels",
          "capture": sim_dir, "voxel": 0.002, "box": sim_json["suggested_box"], "mask_variants": True,
@@ -113,8 +117,20 @@ def cases(args, sim_dir):
          "capture": os.path.join(data, "captures/stray-room-942"), "voxel": 0.02, "box": None,
          "save_volume": False, "o3d_repeats": 1, "sf_runs": args.sf_runs, "scale": "room"},
     ]
+    # Captures the benchmark has not seen (--capture, repeatable): a room scan at --capture-voxel
+    # with ScanForge's observed bounds, or an object scan inside --capture-box; integrated and
+    # extracted side by side like the cases above, ranked against the same targets.
+    for path in args.capture or []:
+        path = os.path.abspath(path)
+        v = args.capture_voxel
+        name = os.path.basename(path.rstrip("/"))
+        c.append({"key": f"capture-{name}-{v:g}", "label": f"{name} (--capture {path}), {v * 100:g} cm voxels"
+                  + (f", box {args.capture_box}" if args.capture_box else ""),
+                  "capture": path, "voxel": v, "box": args.capture_box, "save_volume": True,
+                  "mask_variants": bool(args.capture_box), "o3d_repeats": 1, "sf_runs": args.sf_runs,
+                  "scale": "object" if args.capture_box else "room"})
     if args.only:
-        c = [x for x in c if x["key"] in args.only.split(",")]
+        c = [x for x in c if wants(args, x["key"]) or (wants(args, "capture") and x["key"].startswith("capture-"))]
     return c
 
 
@@ -602,7 +618,14 @@ def main():
     ap.add_argument("--work", required=True)
     ap.add_argument("--data", default=os.path.join(REPO, "..", "shared", "data"))
     ap.add_argument("--results", default=os.path.join(HERE, "RESULTS.md"))
-    ap.add_argument("--only", help="comma-separated case keys (object,7scenes-2cm,7scenes-1cm,stray-2cm)")
+    ap.add_argument("--only", help="comma-separated case keys (object,7scenes-2cm,7scenes-1cm,stray-2cm; "
+                    "capture = every --capture)")
+    ap.add_argument("--capture", action="append", metavar="DIR",
+                    help="also benchmark this capture (any layout ScanForge reads; Open3D's side reads the "
+                    "7-Scenes / 3DMatch and Stray layouts); repeatable")
+    ap.add_argument("--capture-voxel", type=float, default=0.02, help="voxel size for --capture (m)")
+    ap.add_argument("--capture-box", help="volume box for --capture, as reconstruct --box (an object scan); "
+                    "default: ScanForge's observed bounds (a room scan)")
     ap.add_argument("--sf-runs", type=int, default=3)
     ap.add_argument("--o3d-repeats-small", type=int, default=2)
     ap.add_argument("--o3d-mesh", action="store_true", default=True)
@@ -643,7 +666,9 @@ def main():
 
     # The simulated 30 cm object (cached: the simulator is deterministic for a seed).
     sim = os.path.join(a.work, "sim-bunny-0.3m-150f-s1")
-    if not os.path.exists(os.path.join(sim, "scanforge_sim.json")):
+    if not wants(a, "object"):
+        sim = None
+    elif not os.path.exists(os.path.join(sim, "scanforge_sim.json")):
         subprocess.run(["rm", "-rf", sim], check=True)
         log("== simulating the 30 cm bunny (150 frames)")
         run([a.cli, "simulate", os.path.join(a.data, "meshes/bunny.off"), "-o", sim, "--size", "0.3",

@@ -2,7 +2,8 @@
 Open3D side of the benchmark: the same depth decoded to the same float metres, the same
 intrinsics, the same camera-to-world poses and the same skip rules.
 
-Layouts handled: 7-Scenes / 3DMatch frame folders (frame-NNNNNN.depth.png uint16 mm, 0 and
+Layouts handled: Redwood / Open3D RGB-D folders (depth/NNNNN.png, trajectory.log,
+intrinsics JSON), 7-Scenes / 3DMatch frame folders (frame-NNNNNN.depth.png uint16 mm, 0 and
 65535 invalid; frame-NNNNNN.pose.txt 4x4 c2w; camera-intrinsics.txt) and Stray Scanner
 (depth/NNNNNN.png uint16 mm; odometry.csv `timestamp, frame, x, y, z, qx, qy, qz, qw` c2w CV
 axes, scalar-last quaternion; camera_matrix.csv at the RGB size, rescaled to the depth size).
@@ -103,21 +104,65 @@ def _list_seven_scenes(root):
             if not os.path.exists(pp):
                 f["skip"] = "missing_pose"
             else:
-                m = np.loadtxt(pp).reshape(4, 4)
-                if not np.all(np.isfinite(m)):
-                    f["skip"] = "non_finite_pose"
-                else:
-                    R = m[:3, :3]
-                    rigid = np.all(np.abs(R.T @ R - np.eye(3)) <= 1e-3) and np.linalg.det(R) > 0
-                    bottom = np.all(np.abs(m[3, :3]) <= 1e-6) and abs(m[3, 3] - 1) <= 1e-6
-                    if not (rigid and bottom):
-                        f["skip"] = "non_rigid_rotation"
-                    T = np.eye(4)
-                    T[:3, :3] = R
-                    T[:3, 3] = m[:3, 3]
-                    f["T"] = T
+                _set_pose_from_matrix(f, np.loadtxt(pp).reshape(4, 4))
             frames.append(f)
     return frames, True, None
+
+
+def _set_pose_from_matrix(f, m):
+    """src/capture/poses.cpp pose_from_matrix: a 4x4 camera-to-world matrix, CV axes."""
+    if not np.all(np.isfinite(m)):
+        f["skip"] = "non_finite_pose"
+        return
+    R = m[:3, :3]
+    rigid = np.all(np.abs(R.T @ R - np.eye(3)) <= 1e-3) and np.linalg.det(R) > 0
+    bottom = np.all(np.abs(m[3, :3]) <= 1e-6) and abs(m[3, 3] - 1) <= 1e-6
+    if not (rigid and bottom):
+        f["skip"] = "non_rigid_rotation"
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = m[:3, 3]
+    f["T"] = T
+
+
+def _redwood_log(root):
+    """src/capture/redwood.cpp find_redwood_log: trajectory.log, else the one other .log."""
+    if os.path.isfile(os.path.join(root, "trajectory.log")):
+        return os.path.join(root, "trajectory.log")
+    logs = [n for n in os.listdir(root) if n.endswith(".log") and n != "odometry.log"]
+    return os.path.join(root, logs[0]) if len(logs) == 1 else None
+
+
+def _list_redwood(root, log_path):
+    """Redwood / Open3D RGB-D folders (src/capture/redwood.cpp): depth/NNNNN.png uint16 mm,
+    poses "i j n" + 4x4 camera-to-world rows per frame, intrinsics from the JSON file holding
+    "intrinsic_matrix" (column-major) at its width x height, else Open3D's PrimeSense default."""
+    K = np.array([[525.0, 0, 319.5], [0, 525.0, 239.5], [0, 0, 1]])
+    src = (640.0, 480.0)
+    for name in sorted(os.listdir(root)):
+        if not name.endswith(".json"):
+            continue
+        text = open(os.path.join(root, name)).read()
+        if "intrinsic_matrix" not in text:
+            continue
+        import json
+        j = json.loads(text)
+        K = np.array(j["intrinsic_matrix"], float).reshape(3, 3).T
+        src = (float(j.get("width", 640)), float(j.get("height", 480)))
+        break
+    lines = [ln.split() for ln in open(log_path) if ln.strip()]
+    poses = {}
+    for i in range(0, len(lines) - 4, 5):
+        poses[int(lines[i][0])] = np.array([[float(x) for x in row] for row in lines[i + 1:i + 5]])
+    frames = []
+    for fid, stem, path in _numbered(os.path.join(root, "depth"), "", ".png"):
+        f = {"id": fid, "depth": path, "K": K.copy(), "skip": None, "T": np.eye(4)}
+        if fid not in poses:
+            f["skip"] = "missing_pose"
+        else:
+            _set_pose_from_matrix(f, poses[fid])
+        frames.append(f)
+    return frames, False, src
 
 
 def _list_stray(root):
@@ -179,6 +224,9 @@ def load(root, min_depth=0.1, max_depth=5.0):
     if os.path.isdir(os.path.join(root, "depth")) and os.path.exists(os.path.join(root, "odometry.csv")):
         listed, drop_65535, src = _list_stray(root)
         layout = "stray"
+    elif os.path.isdir(os.path.join(root, "depth")) and _redwood_log(root):
+        listed, drop_65535, src = _list_redwood(root, _redwood_log(root))
+        layout = "redwood"
     else:
         listed, drop_65535, src = _list_seven_scenes(root)
         layout = "7scenes"

@@ -4,6 +4,13 @@
 # skimage.measure.marching_cubes, on the same frames / the same volume, in one run.
 #
 #   bench/cpu/run.sh [--build DIR] [--work DIR] [--quick] [--no-guard] [-- extra bench.py args]
+#   bench/cpu/run.sh --capture DIR [--voxel M] [--box X0,Y0,Z0,X1,Y1,Z1] [--build DIR] [--work DIR]
+#
+# With --capture (repeatable) it benchmarks your own captures instead (any layout ScanForge
+# reads; Open3D's side reads the 7-Scenes / 3DMatch and Stray layouts): a room scan at --voxel
+# (default 0.02) inside ScanForge's observed bounds, or an object scan inside --box. The report
+# then goes to WORK/RESULTS.md, and neither bench/cpu/RESULTS.md nor the regression-guard
+# reference is touched.
 #
 # Installs the Debian packages it needs when missing (python3-open3d python3-vtk9
 # python3-skimage python3-numpy time; apt-get, root), builds ScanForge (Release, CUDA off)
@@ -20,18 +27,26 @@ WORK=""
 QUICK=0
 GUARD=1
 EXTRA=()
+CAPTURES=()
+CAP_ARGS=()
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --build) BUILD="$2"; shift 2 ;;
     --work) WORK="$2"; shift 2 ;;
     --quick) QUICK=1; shift ;;
     --no-guard) GUARD=0; shift ;;
+    --capture) CAPTURES+=(--capture "$(realpath "$2")"); shift 2 ;;
+    --voxel) CAP_ARGS+=(--capture-voxel "$2"); shift 2 ;;
+    --box) CAP_ARGS+=(--capture-box "$2"); shift 2 ;;
     --) shift; EXTRA=("$@"); break ;;
-    -h|--help) sed -n '2,16p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,22p' "$0"; exit 0 ;;
     *) echo "run.sh: unknown argument $1 (see --help)" >&2; exit 2 ;;
   esac
 done
 WORK="${WORK:-$BUILD/cpubench-work}"
+if [[ ${#CAP_ARGS[@]} -gt 0 && ${#CAPTURES[@]} -eq 0 ]]; then
+  echo "run.sh: --voxel and --box go with --capture DIR (see --help)" >&2; exit 2
+fi
 
 # 1. Packages (Debian only).
 need=()
@@ -62,11 +77,22 @@ cmake --build "$BUILD" -j"$(nproc)" --target extract_micro ||
 
 # 3. The benchmark.
 DATA="$REPO/../shared/data"
-[[ -d "$DATA/captures" ]] || { echo "run.sh: shared data not found at $DATA" >&2; exit 1; }
+if [[ ${#CAPTURES[@]} -eq 0 && ! -d "$DATA/captures" ]]; then
+  echo "run.sh: shared data not found at $DATA (or benchmark your own: --capture DIR)" >&2; exit 1
+fi
 mkdir -p "$WORK"
-ARGS=(--build "$BUILD" --work "$WORK" --data "$DATA" --results "$HERE/RESULTS.md")
+RESULTS="$HERE/RESULTS.md"
+if [[ ${#CAPTURES[@]} -gt 0 ]]; then
+  RESULTS="$WORK/RESULTS.md"
+  GUARD=0
+fi
+ARGS=(--build "$BUILD" --work "$WORK" --data "$DATA" --results "$RESULTS")
+if [[ ${#CAPTURES[@]} -gt 0 ]]; then
+  ARGS+=("${CAPTURES[@]}" "${CAP_ARGS[@]}" --only capture)
+fi
 if [[ $QUICK -eq 1 ]]; then
-  ARGS+=(--only object --sf-runs 2 --o3d-repeats-small 1 --mesh-runs 3 --extract-repeats 3 --finish-repeats 2 --micro-repeats 7)
+  [[ ${#CAPTURES[@]} -gt 0 ]] || ARGS+=(--only object)
+  ARGS+=(--sf-runs 2 --o3d-repeats-small 1 --mesh-runs 3 --extract-repeats 3 --finish-repeats 2 --micro-repeats 7)
 fi
 if [[ $GUARD -eq 1 ]]; then
   # The regression-guard reference, recorded on this machine in this run (5 runs, ~1 min).
