@@ -227,16 +227,44 @@ void SparseComponents::build(const BlockGrid& grid, std::vector<std::uint8_t> ki
   for (std::size_t b = 0; b < nb; ++b)
     if (kind_[b] == 2) label_offset_[b] = std::uint32_t(512 * n_mixed++);
   labels_.resize(512 * n_mixed);
+  std::vector<std::uint8_t> mixed_rows(64 * n_mixed, 0);  // the members' row masks, for the faces
   std::vector<std::uint16_t> n_local(nb, 0);
   parallel_blocks(nb, [&](std::size_t b) {
     if (kind_[b] == 1) n_local[b] = 1;
     if (kind_[b] != 2) return;
     int x0, y0, z0, x1, y1, z1;
     grid.extents(b, x0, y0, z0, x1, y1, z1);
-    std::uint8_t rows[64] = {};
+    std::uint8_t* rows = mixed_rows.data() + label_offset_[b] / 8;
     mask(b, rows);
     n_local[b] = label_block(rows, y1 - y0, z1 - z0, labels_.data() + label_offset_[b]);
   });
+  // Members on one face of a block (axis, side 0 = low, 1 = high) as 64 bits, face position
+  // (u, v) at bit u + 8 v, where (u, v) = (y, z) for the x faces, (x, z) for y and (x, y) for z.
+  auto face_members = [&](std::size_t b, int axis, int side) -> std::uint64_t {
+    int x0, y0, z0, x1, y1, z1;
+    grid.extents(b, x0, y0, z0, x1, y1, z1);
+    const int ex = x1 - x0, ey = y1 - y0, ez = z1 - z0;
+    std::uint8_t full[64] = {};
+    const std::uint8_t* rows = full;
+    if (kind_[b] == 2) {
+      rows = mixed_rows.data() + label_offset_[b] / 8;
+    } else {
+      for (int lz = 0; lz < ez; ++lz)
+        for (int ly = 0; ly < ey; ++ly) full[ly + kB * lz] = std::uint8_t((1u << ex) - 1u);
+    }
+    std::uint64_t m = 0;
+    if (axis == 0) {
+      const int lx = side ? ex - 1 : 0;
+      for (int r = 0; r < 64; ++r) m |= std::uint64_t((rows[r] >> lx) & 1u) << r;
+    } else if (axis == 1) {
+      const int ly = side ? ey - 1 : 0;
+      for (int lz = 0; lz < kB; ++lz) m |= std::uint64_t(rows[ly + kB * lz]) << (kB * lz);
+    } else {
+      const int lz = side ? ez - 1 : 0;
+      for (int ly = 0; ly < kB; ++ly) m |= std::uint64_t(rows[ly + kB * lz]) << (kB * ly);
+    }
+    return m;
+  };
   node_base_.assign(nb + 1, 0);
   for (std::size_t b = 0; b < nb; ++b) node_base_[b + 1] = node_base_[b] + n_local[b];
 
@@ -260,21 +288,22 @@ void SparseComponents::build(const BlockGrid& grid, std::vector<std::uint8_t> ki
         continue;
       }
       int n = 0;
-      // Neighbouring face voxels mostly repeat the last pair: skipped before the sort.
-      auto add = [&](std::int64_t p, std::int64_t q) {
-        if (p < 0 || q < 0) return;
-        const std::pair<std::uint32_t, std::uint32_t> pq{std::uint32_t(p), std::uint32_t(q)};
-        if (n == 0 || face[n - 1] != pq) face[n++] = pq;
+      // The face positions where both sides are members, from the row masks; the node of a
+      // position in a block of one node is that node, else the voxel's label.
+      const std::uint16_t* lb = kind_[b] == 2 ? labels_.data() + label_offset_[b] : nullptr;
+      const std::uint16_t* lc = kind_[c] == 2 ? labels_.data() + label_offset_[c] : nullptr;
+      const int last[3] = {x1 - x0 - 1, y1 - y0 - 1, z1 - z0 - 1};
+      // Voxel index within a block of face position k = u + 8 v on `axis` at coordinate `at`.
+      auto voxel = [axis](int k, int at) {
+        const int u = k & 7, v = k >> 3;
+        return axis == 0 ? at + kB * (u + kB * v) : axis == 1 ? u + kB * (at + kB * v) : u + kB * (v + kB * at);
       };
-      if (axis == 0) {
-        for (int z = z0; z < z1; ++z)
-          for (int y = y0; y < y1; ++y) add(node_of(b, x1 - 1, y, z), node_of(c, x1, y, z));
-      } else if (axis == 1) {
-        for (int z = z0; z < z1; ++z)
-          for (int x = x0; x < x1; ++x) add(node_of(b, x, y1 - 1, z), node_of(c, x, y1, z));
-      } else {
-        for (int y = y0; y < y1; ++y)
-          for (int x = x0; x < x1; ++x) add(node_of(b, x, y, z1 - 1), node_of(c, x, y, z1));
+      for (std::uint64_t both = face_members(b, axis, 1) & face_members(c, axis, 0); both; both &= both - 1) {
+        const int k = __builtin_ctzll(both);
+        const std::pair<std::uint32_t, std::uint32_t> pq{node_base_[b] + (lb ? lb[voxel(k, last[axis])] : 0u),
+                                                          node_base_[c] + (lc ? lc[voxel(k, 0)] : 0u)};
+        // Neighbouring face voxels mostly repeat the last pair: skipped before the sort.
+        if (n == 0 || face[n - 1] != pq) face[n++] = pq;
       }
       std::sort(face, face + n);
       out.insert(out.end(), face, std::unique(face, face + n));
@@ -518,15 +547,21 @@ FilledField::FilledField(const TsdfVolume& volume, float min_weight)
     int x0, y0, z0, x1, y1, z1;
     grid_.extents(b, x0, y0, z0, x1, y1, z1);
     const unsigned xb = x_bits(x0 / kB);
-    const std::uint32_t base = unobserved_.node_begin(b);
-    const bool labelled = unobserved_.kind(b) == 2;
+    const std::uint32_t base = unobserved_.node_begin(b), nodes = unobserved_.node_end(b) - base;
+    // With one unobserved node in the block (or none) its members are all inside or all outside.
+    const unsigned one_inside = nodes == 1 && node_value_[base] < 0.0f ? 0xFFu : 0u;
     for (int lz = 0; lz < z1 - z0; ++lz)
       for (int ly = 0; ly < y1 - y0; ++ly) {
         const int r = ly + kB * lz;
         unsigned inside = inside_rows[64 * b + r];
-        for (unsigned m = member_rows[64 * b + r]; m; m &= m - 1) {
-          const int x = __builtin_ctz(m);
-          if (node_value_[base + (labelled ? unobserved_.labels(b)[x + kB * r] : 0u)] < 0.0f) inside |= 1u << x;
+        const unsigned members = member_rows[64 * b + r];
+        if (nodes <= 1) {
+          inside |= members & one_inside;
+        } else {
+          for (unsigned m = members; m; m &= m - 1) {
+            const int x = __builtin_ctz(m);
+            if (node_value_[base + unobserved_.labels(b)[x + kB * r]] < 0.0f) inside |= 1u << x;
+          }
         }
         rows[r] = std::uint8_t(xb & ~inside);
       }
