@@ -622,7 +622,7 @@ def main():
                     "capture = every --capture)")
     ap.add_argument("--capture", action="append", metavar="DIR",
                     help="also benchmark this capture (any layout ScanForge reads; Open3D's side reads the "
-                    "7-Scenes / 3DMatch and Stray layouts); repeatable")
+                    "7-Scenes / 3DMatch, Redwood and Stray layouts); repeatable")
     ap.add_argument("--capture-voxel", type=float, default=0.02, help="voxel size for --capture (m)")
     ap.add_argument("--capture-box", help="volume box for --capture, as reconstruct --box (an object scan); "
                     "default: ScanForge's observed bounds (a room scan)")

@@ -7,7 +7,7 @@
 #   bench/cpu/run.sh --capture DIR [--voxel M] [--box X0,Y0,Z0,X1,Y1,Z1] [--build DIR] [--work DIR]
 #
 # With --capture (repeatable) it benchmarks your own captures instead (any layout ScanForge
-# reads; Open3D's side reads the 7-Scenes / 3DMatch and Stray layouts): a room scan at --voxel
+# reads; Open3D's side reads the 7-Scenes / 3DMatch, Redwood and Stray layouts): a room scan at --voxel
 # (default 0.02) inside ScanForge's observed bounds, or an object scan inside --box. The report
 # then goes to WORK/RESULTS.md, and neither bench/cpu/RESULTS.md nor the regression-guard
 # reference is touched.
@@ -35,11 +35,13 @@ while [[ $# -gt 0 ]]; do
     --work) WORK="$2"; shift 2 ;;
     --quick) QUICK=1; shift ;;
     --no-guard) GUARD=0; shift ;;
-    --capture) CAPTURES+=(--capture "$(realpath "$2")"); shift 2 ;;
+    --capture)
+      [[ -d "${2:-}" ]] || { echo "run.sh: --capture ${2:-}: not a folder" >&2; exit 2; }
+      CAPTURES+=(--capture "$(realpath "$2")"); shift 2 ;;
     --voxel) CAP_ARGS+=(--capture-voxel "$2"); shift 2 ;;
     --box) CAP_ARGS+=(--capture-box "$2"); shift 2 ;;
     --) shift; EXTRA=("$@"); break ;;
-    -h|--help) sed -n '2,22p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,21p' "$0"; exit 0 ;;
     *) echo "run.sh: unknown argument $1 (see --help)" >&2; exit 2 ;;
   esac
 done
