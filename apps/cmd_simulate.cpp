@@ -52,6 +52,10 @@ void register_fn(CLI::App& app) {
   sub->add_option("--duration", a->duration_s, "Capture length in seconds (sets --frames at 10 Hz)");
   sub->add_option("--speed-wobble", a->o.speed_wobble, "Relative swing of the walking speed (0-0.9)")
       ->capture_default_str();
+  sub->add_option("--arc", a->o.arc_deg,
+                  "How far round the object each turn goes, degrees (below 360: a one-sided scan, e.g. an "
+                  "object against a wall; several turns sweep back and forth)")
+      ->capture_default_str();
   sub->add_flag("--no-table", a->no_table, "No table under the object");
   sub->add_flag("-q,--quiet", a->quiet, "No summary");
   a->limits.add_to(sub, false, true);

@@ -38,6 +38,9 @@ struct SimulateOptions {
   /// turn at 27 degrees.
   std::vector<double> pitch_deg;
   double speed_wobble = 0.2;     ///< relative swing of the walking speed around the orbit
+  /// How far round the object each turn goes (degrees, 0-360]: below 360 a one-sided scan (an
+  /// object against a wall), the turns sweeping back and forth.
+  double arc_deg = 360;
   /// Overrides of single parameters of the measured model by name (see
   /// measured_noise_parameter_names()), e.g. {"tail_scale", 1} for ablations.
   std::vector<std::pair<std::string, double>> noise_overrides;

@@ -73,6 +73,8 @@ void validate(const SimulateOptions& o) {
       bad_option(fmt::format("viewing angle (pitch) {} degrees is outside 0-80 (degrees below horizontal)", p));
   if (!std::isfinite(o.speed_wobble) || o.speed_wobble < 0 || o.speed_wobble > 0.9)
     bad_option(fmt::format("speed wobble {} is outside 0-0.9", o.speed_wobble));
+  if (!(o.arc_deg > 0 && o.arc_deg <= 360))
+    bad_option(fmt::format("arc {} degrees is outside 0-360 (how far round the object the camera goes)", o.arc_deg));
 }
 
 // The output path without a trailing separator ("out/" -> "out").
@@ -181,13 +183,13 @@ static std::string truth_json(const sim::Scene& scene, const SimulateOptions& o,
       "  \"compare_clip_box\": \"{:.4f},{:.4f},{:.4f},{:.4f},{:.4f},{:.4f}\",\n"
       "  \"size_m\": {:.6f},\n  \"frames\": {},\n  \"rate_hz\": {},\n  \"seed\": {},\n"
       "  \"noise_profile\": \"{}\",\n  \"noise_scale\": {},\n  \"pose_noise_scale\": {},\n"
-      "  \"orbit_radius_m\": {:.4f},\n  \"pitch_deg\": [{}],\n  \"speed_wobble\": {},\n"
+      "  \"orbit_radius_m\": {:.4f},\n  \"pitch_deg\": [{}],\n  \"arc_deg\": {},\n  \"speed_wobble\": {},\n"
       "  \"object_triangles\": {},\n  \"object_triangles_seen\": {},\n  \"noise_overrides\": {{{}}}\n}}\n",
       b.min.x, b.min.y, b.min.z, b.max.x, b.max.y, b.max.z, o.table ? "true" : "false", b.min.y,
       b.min.x - m, o.table ? base : b.min.y - m, b.min.z - m, b.max.x + m, b.max.y + m, b.max.z + m,
       b.min.x - m, o.table ? clip : b.min.y - m, b.min.z - m, b.max.x + m, b.max.y + m, b.max.z + m, o.size_m,
       o.frames, kRateHz, o.seed, o.noise_profile == NoiseProfile::plain ? "plain" : "measured", o.noise_scale,
-      o.pose_noise_scale, radius, pitch_list, o.speed_wobble, scene.object_world.triangles.size(), seen, overrides);
+      o.pose_noise_scale, radius, pitch_list, o.arc_deg, o.speed_wobble, scene.object_world.triangles.size(), seen, overrides);
 }
 
 std::vector<std::string> measured_noise_parameter_names() { return sim::measured_noise_parameter_list(); }
@@ -233,6 +235,7 @@ SimulateReport simulate_capture(const Mesh& mesh, const fs::path& out_dir, const
   orbit.rate_hz = kRateHz;
   orbit.seed = options.seed;
   orbit.speed_wobble = options.speed_wobble;
+  orbit.arc_deg = options.arc_deg;
   const std::vector<sim::CameraPose> poses = sim::orbit_trajectory(orbit);  // the true path
   const std::vector<sim::CameraPose> reported =
       sim::perturb_poses(poses, sim::PoseNoiseParams{}, options.pose_noise_scale, options.seed);

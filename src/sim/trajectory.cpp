@@ -11,6 +11,7 @@
 #include <cmath>
 #include <limits>
 
+#include "scanforge/error.hpp"
 #include "sim/rng.hpp"
 
 namespace scanforge::sim {
@@ -96,6 +97,10 @@ std::vector<CameraPose> orbit_trajectory(const OrbitParams& p) {
   const int turns = int(rings.size());
   const double wobble = std::clamp(p.speed_wobble, 0.0, 0.9);
   const int wobble_cycles = 2 * turns + 1;
+  if (!(p.arc_deg > 0 && p.arc_deg <= 360))
+    throw Error(ErrorKind::invalid_input, "the orbit's arc must be more than 0 and at most 360 degrees");
+  const bool full_turn = p.arc_deg == 360;
+  const double arc = p.arc_deg * deg;
 
   std::vector<CameraPose> poses(std::size_t(std::max(0, p.frames)));
   for (int i = 0; i < p.frames; ++i) {
@@ -106,10 +111,11 @@ std::vector<CameraPose> orbit_trajectory(const OrbitParams& p) {
       s += wobble * (std::sin(2 * kPi * wobble_cycles * s + speed_phase) - std::sin(speed_phase)) /
            (2 * kPi * wobble_cycles);
     const double q = s * turns;  // turns done so far
-    const double theta = 2 * kPi * q;
     const int ring = std::clamp(int(q), 0, turns - 1);
     double ring_pitch = rings[std::size_t(ring)];
     const double frac = q - ring;
+    // A full turn keeps going round; a partial one sweeps forth on even turns and back on odd.
+    const double theta = full_turn ? 2 * kPi * q : arc * (ring % 2 == 0 ? frac : 1 - frac);
     if (ring + 1 < turns && frac > 0.85) {
       const double a = (frac - 0.85) / 0.15, smooth = a * a * (3 - 2 * a);
       ring_pitch += smooth * (rings[std::size_t(ring + 1)] - ring_pitch);

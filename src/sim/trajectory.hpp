@@ -37,9 +37,14 @@ struct OrbitParams {
   /// Relative swing of the walking speed around the orbit (0 = steady; below 1). The angle
   /// still advances monotonically and the turns still close.
   double speed_wobble = 0;
+  /// The part of the way round each turn covers (degrees, 0-360], from the target's +Z side:
+  /// an object against a wall or on a shelf is scanned from one side only. Below 360 the turns
+  /// sweep back and forth (the second turn returns from where the first ended, and so on).
+  double arc_deg = 360;
 };
 
 /// The orbit's poses (frames of them, spread over all turns), starting on the target's +Z side.
+/// Throws Error(invalid_input) for an arc outside (0, 360] degrees.
 std::vector<CameraPose> orbit_trajectory(const OrbitParams& params);
 
 /// The mean viewing angle of each turn (degrees down): ring_pitch_deg, or pitch_deg alone.

@@ -247,6 +247,38 @@ TEST(ScanCli, PartialOrbitFailsNamingTheMissingSectorsExactly) {
   EXPECT_TRUE(check_mesh(read_mesh(stl)).printable);
 }
 
+TEST(ScanCli, OneSidedSimulatedScanSaysWhichSideIsMissingAndMeshesWithForce) {
+  // simulate --arc: the camera goes a third of the way round (an object against a wall), at
+  // two heights, sweeping back; every frame sees the object, but the far side never.
+  sftest::TempDir tmp("sf-scan-arc");
+  const fs::path cap = tmp / "cap", stl = tmp / "arc.stl", report = tmp / "arc.json";
+  std::string out;
+  ASSERT_EQ(run_command(cli() + " simulate " + (sftest::source_dir() / "data" / "spot.obj").string() + " -o " +
+                            cap.string() + " --size 0.2 --frames 120 --seed 5 --arc 120 --pitch 20,40 -q",
+                        &out),
+            0)
+      << out;
+  const json truth = read_json(cap / "scanforge_sim.json");
+  EXPECT_EQ(truth["arc_deg"].get<double>(), 120.0);
+  int rc = run_command(cli() + " scan " + cap.string() + " -o " + stl.string() + " --report " + report.string() +
+                           " -q",
+                       &out);
+  EXPECT_EQ(rc, 2) << out;
+  EXPECT_FALSE(fs::exists(stl)) << "no mesh without --force";
+  EXPECT_NE(out.find("not yet seen"), std::string::npos) << out;
+  const json r = read_json(report);
+  const auto missing = r["gate"]["missing_sectors"].get<std::vector<int>>();
+  // 120 degrees of 360 seen: at most 5 of the 12 sectors (of 30 degrees), so 7 or more missing,
+  // and they run together (the far side).
+  EXPECT_GE(missing.size(), 7u);
+  for (std::size_t i = 1; i < missing.size(); ++i) EXPECT_EQ(missing[i], missing[i - 1] + 1) << i;
+  rc = run_command(cli() + " scan " + cap.string() + " -o " + stl.string() + " --report " + report.string() +
+                       " -q --force",
+                   &out);
+  ASSERT_EQ(rc, 0) << out;
+  EXPECT_TRUE(check_mesh(read_mesh(stl)).printable);
+}
+
 TEST(ScanCli, GivenBoxMarginAndRealtime) {
   const SimCapture& c = simulated("spot", sftest::source_dir() / "data" / "spot.obj", 0.2, 11);
   sftest::TempDir tmp("sf-scan-opts");

@@ -152,6 +152,44 @@ TEST(Trajectory, HandHeldOrbitAroundTheTarget) {
     EXPECT_LT(norm(poses[i].T_world_camera.t - poses[i - 1].T_world_camera.t), 0.03);
 }
 
+TEST(Trajectory, AnArcCoversOnlyThatPartOfTheWayRoundAndSweepsBackOnTheNextTurn) {
+  sim::OrbitParams p;
+  p.target_world = {0, 0.85, 0};
+  p.radius_m = 0.45;
+  p.frames = 200;
+  p.seed = 4;
+  p.tremor_position_m = 0;  // bearings from the path itself
+  p.arc_deg = 120;
+  p.ring_pitch_deg = {20, 40};
+  const auto poses = sim::orbit_trajectory(p);
+  ASSERT_EQ(poses.size(), 200u);
+  // Bearing of the camera about the target's vertical axis, 0 on the +Z side, growing towards +X.
+  auto bearing_deg = [&](std::size_t i) {
+    const Vec3d r = poses[i].T_world_camera.t - p.target_world;
+    return std::atan2(r.x, r.z) * 180 / kPi;
+  };
+  double lo = 1e9, hi = -1e9;
+  for (std::size_t i = 0; i < poses.size(); ++i) {
+    lo = std::min(lo, bearing_deg(i));
+    hi = std::max(hi, bearing_deg(i));
+    EXPECT_NEAR(norm(poses[i].T_world_camera.t - p.target_world), 0.45, 0.45 * 0.04);
+  }
+  EXPECT_NEAR(lo, 0, 1.0);
+  EXPECT_NEAR(hi, 120, 2.0);
+  // The first turn goes out to the end of the arc, the second comes back.
+  EXPECT_NEAR(bearing_deg(0), 0, 1.0);
+  EXPECT_GT(bearing_deg(95), 110);
+  EXPECT_LT(bearing_deg(199), 5);
+  // Smooth: no jump back to the start between the turns.
+  for (std::size_t i = 1; i < poses.size(); ++i)
+    EXPECT_LT(norm(poses[i].T_world_camera.t - poses[i - 1].T_world_camera.t), 0.03) << i;
+  for (double bad : {0.0, -10.0, 361.0, std::nan("")}) {
+    sim::OrbitParams q = p;
+    q.arc_deg = bad;
+    EXPECT_THROW(sim::orbit_trajectory(q), Error) << bad;
+  }
+}
+
 TEST(Trajectory, SteeperTurnsKeepTheDistance) {
   // Two heights: the second turn looks down more steeply from the same arm's length, so the
   // camera is higher and nearer the axis, never farther from the target.

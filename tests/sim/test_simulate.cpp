@@ -451,6 +451,11 @@ TEST(Simulate, RejectsBadOptionsAndMeshesLeavingNothing) {
   o = {};
   o.orbit_radius_m = 0.05;
   expect_invalid(o, mesh, "orbit radius");
+  o = {};
+  o.arc_deg = 0;
+  expect_invalid(o, mesh, "arc");
+  o.arc_deg = 400;
+  expect_invalid(o, mesh, "arc");
   expect_invalid({}, Mesh{}, "no triangles");
   Mesh point;
   point.positions = {{1, 1, 1}, {1, 1, 1}, {1, 1, 1}};
