@@ -129,9 +129,7 @@ def cases(args, sim_dir):
                   "capture": path, "voxel": v, "box": args.capture_box, "save_volume": True,
                   "mask_variants": bool(args.capture_box), "o3d_repeats": 1, "sf_runs": args.sf_runs,
                   "scale": "object" if args.capture_box else "room"})
-    if args.only:
-        c = [x for x in c if wants(args, x["key"]) or (wants(args, "capture") and x["key"].startswith("capture-"))]
-    return c
+    return [x for x in c if wants(args, x["key"]) or (x["key"].startswith("capture-") and wants(args, "capture"))]
 
 
 # ScanForge with Open3D's algorithm: the truncation band only. Its defaults also update a

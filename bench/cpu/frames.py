@@ -14,6 +14,7 @@ than 1e-2, non-rigid 4x4 (7-Scenes), missing pose, and ARKit's leading run of ex
 translations with a changing rotation (tracking not started).
 """
 import csv
+import json
 import math
 import os
 import re
@@ -145,7 +146,6 @@ def _list_redwood(root, log_path):
         text = open(os.path.join(root, name)).read()
         if "intrinsic_matrix" not in text:
             continue
-        import json
         j = json.loads(text)
         K = np.array(j["intrinsic_matrix"], float).reshape(3, 3).T
         src = (float(j.get("width", 640)), float(j.get("height", 480)))

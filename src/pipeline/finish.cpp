@@ -64,6 +64,13 @@ Rigid3d printer_transform(const Mesh& mesh, const Vec3d& world_up) {
   return T;
 }
 
+Mesh pipeline_detail::to_output_frame(Mesh&& volume_mesh, bool world_frame, const Rigid3d& T_world_volume,
+                                      const Vec3d& up_in_volume) {
+  if (world_frame) return transformed(std::move(volume_mesh), T_world_volume, 1.0);
+  const Rigid3d T = printer_transform(volume_mesh, up_in_volume);
+  return transformed(std::move(volume_mesh), T, 1000.0);
+}
+
 FinishReport finish_volume(const TsdfVolume& volume, const FinishOptions& opt) {
   FinishReport rep;
   const MeshFormat fmt = mesh_format_from_path(opt.output);
@@ -80,8 +87,8 @@ FinishReport finish_volume(const TsdfVolume& volume, const FinishOptions& opt) {
   if (opt.release_volume) opt.release_volume();  // `volume` is not read after this
 
   auto t1 = Clock::now();
-  const Rigid3d T = opt.world_frame ? opt.T_world_volume : printer_transform(ex.mesh, opt.up_in_volume);
-  Mesh out = transformed(std::move(ex.mesh), T, opt.world_frame ? 1.0 : 1000.0);
+  const Mesh out =
+      pipeline_detail::to_output_frame(std::move(ex.mesh), opt.world_frame, opt.T_world_volume, opt.up_in_volume);
   if (opt.verify)
     pipeline_detail::write_verified_mesh(opt.output, out, fmt);
   else

@@ -481,8 +481,8 @@ std::filesystem::path ScanSession::finish(const std::filesystem::path& output, b
     }
     progress(0.65);
     const auto t1 = Clock::now();
-    const Rigid3d T = s.opt.world_frame ? box.T_world_box : printer_transform(ex.mesh, Vec3d{0, 0, 1});
-    Mesh out = transformed(std::move(ex.mesh), T, s.opt.world_frame ? 1.0 : 1000.0);
+    const Mesh out =
+        pipeline_detail::to_output_frame(std::move(ex.mesh), s.opt.world_frame, box.T_world_box, Vec3d{0, 0, 1});
     progress(0.7);
     pipeline_detail::write_verified_mesh(output, out, fmt);  // checked while written
     fr.write_s = std::chrono::duration<double>(Clock::now() - t1).count();
