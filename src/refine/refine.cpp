@@ -22,9 +22,8 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
-#include <limits>
-#include <cstdio>
 #include <cstdlib>
+#include <limits>
 
 #include "integrate/frame_blocks.hpp"
 #include "integrate/frame_params.hpp"
@@ -227,8 +226,6 @@ PoseRefineResult refine_pose(const TsdfSampler& model, const Frame& f, const Rig
     std::size_t used = 0;
     for (const Vec3d& p : pc) {
       const Vec3d pw = T * p;
-      static const double margin = std::getenv("SF_ICP_MARGIN") ? std::atof(std::getenv("SF_ICP_MARGIN")) : 0.0;
-      if (margin > 0 && !model.inside(pw, margin)) continue;
       Vec3d n;
       const Sample s = model.at(pw, n);
       if (!s.valid || std::abs(s.tsdf) > prm.max_abs_tsdf) continue;
@@ -241,12 +238,7 @@ PoseRefineResult refine_pose(const TsdfSampler& model, const Frame& f, const Rig
       const Vec3d q = cross(pw - pivot, n) * (1.0 / L);
       const double J[6] = {q.x, q.y, q.z, n.x, n.y, n.z};
       const double ar = std::abs(r);
-      double w = ar <= prm.huber_m ? 1.0 : prm.huber_m / ar;
-      // Grazing views of the model are where its surface is least certain: weight by the
-      // cosine of the angle between the viewing ray and the model's normal.
-      const double c = std::abs(dot(n, normalized(pw - T.t))) / gn;
-      static const double ipow = std::getenv("SF_ICP_INC") ? std::atof(std::getenv("SF_ICP_INC")) : 0.0;
-      if (ipow > 0) w *= std::pow(c, ipow);
+      const double w = ar <= prm.huber_m ? 1.0 : prm.huber_m / ar;
       for (int a = 0; a < 6; ++a) {
         g[a] += w * J[a] * r;
         for (int b = 0; b <= a; ++b) H[a][b] += w * J[a] * J[b];
@@ -273,7 +265,6 @@ PoseRefineResult refine_pose(const TsdfSampler& model, const Frame& f, const Rig
     T.t = pivot + dR * (T.t - pivot) + t;
     res.T_world_camera = T;
     res.refined = true;
-    if (std::getenv("SF_ICP_DEBUG")) std::fprintf(stderr, "it %d used %zu rms %.4f mm step t %.4f mm w %.5f deg\n", it, used, res.rms_m * 1e3, norm(t) * 1e3, norm(w) * 180 / kPi);
     if (norm(t) < 1e-6 && norm(w) < 1e-6) break;
   }
   if (res.refined && norm(res.T_world_camera.t - T_init.t) > prm.max_step_m) {
