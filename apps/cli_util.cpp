@@ -61,6 +61,9 @@ void ExtractCliOptions::add_to(CLI::App* sub) {
   sub->add_option("--min-weight", min_weight, "Voxels with less weight are unobserved (closed by policy)")
       ->capture_default_str();
   sub->add_flag("--keep-all", keep_all, "Keep every connected component (no small-part cleanup)");
+  sub->add_flag("--evidence-colors", evidence_colors,
+                "Colour each vertex by what placed it: grey measured, yellow the assumed back of a part seen "
+                "from one side, orange closed against unobserved space, blue cut by the box (.ply or .obj)");
   sub->add_option("--min-component", min_component,
                   "Drop components with fewer triangles than this fraction of the largest")
       ->capture_default_str();
@@ -71,6 +74,7 @@ void ExtractCliOptions::add_to(CLI::App* sub) {
 void ExtractCliOptions::apply(ExtractParams& p) const {
   p.min_weight = min_weight;
   p.keep_all = keep_all;
+  p.vertex_evidence = evidence_colors;
   if (!(min_component >= 0) || !(min_component <= 1))
     throw Error(ErrorKind::invalid_input, "--min-component must be a fraction between 0 and 1");
   p.min_component_fraction = min_component;

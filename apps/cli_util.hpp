@@ -20,6 +20,7 @@ void parse_weights(const std::string& text, IntegrationParams& p);
 struct ExtractCliOptions {
   float min_weight = 1.0f;
   bool keep_all = false;
+  bool evidence_colors = false;
   double min_component = 0.05;
   std::string device = "auto";
   int threads = 0;

@@ -223,7 +223,9 @@ void register_fn(CLI::App& app) {
     check_output_target(a->output, "-o");
     check_output_target(a->report, "--report");
     check_output_target(a->events, "--events");
-    (void)mesh_format_from_path(a->output);
+    if (a->ex.evidence_colors && !mesh_format_has_colors(mesh_format_from_path(a->output)))
+      throw Error(ErrorKind::invalid_input, a->output + ": --evidence-colors needs a .ply or .obj file name (STL "
+                                                        "and OFF store no vertex colours)");
     if (!(a->rate_hz > 0) || !std::isfinite(a->rate_hz)) throw Error(ErrorKind::invalid_input, "--rate must be a positive number of Hz");
     if (!(a->fps > 0) || !std::isfinite(a->fps)) throw Error(ErrorKind::invalid_input, "--fps must be a positive number");
     if (!(a->max_depth > a->min_depth) || !(a->min_depth >= 0))

@@ -3,7 +3,10 @@
 /// Surface extraction: Marching Cubes with one vertex per intersected grid edge, made
 /// watertight and 2-manifold for any volume content (see src/extract/marching_cubes.cpp for
 /// the method and docs/WATERTIGHT.md for the policy on unobserved space).
+#include <array>
 #include <cstddef>
+#include <cstdint>
+#include <vector>
 
 #include "scanforge/device.hpp"
 #include "scanforge/mesh.hpp"
@@ -23,7 +26,23 @@ struct ExtractParams {
   /// 0 = -x, 1 = +x, 2 = -y, 3 = +y, 4 = -z, 5 = +z; -1 = none.
   int support_face = -1;
   bool compute_normals = true;
+  /// Also say, for every vertex, what placed it (ExtractResult::vertex_evidence).
+  bool vertex_evidence = false;
 };
+
+/// What placed a vertex of the extracted surface: how far a user can trust that part of a scan.
+enum class VertexEvidence : std::uint8_t {
+  measured = 0,    ///< between observed voxels: where the depth measurements put the surface
+  unobserved = 1,  ///< next to a voxel no frame observed: closed there by the unobserved-space
+                   ///< policy (docs/WATERTIGHT.md), a guess rather than a measurement
+  box = 2,         ///< on the volume's boundary: the surface cut by the box (the flat base)
+  inferred = 3,    ///< between voxels that only the occupied band behind the depths reached and
+                   ///< free space: the far side of a part seen from one side, its thickness
+                   ///< assumed (IntegrationParams::behind_trunc), not measured
+};
+
+/// The colour `--evidence-colors` gives each kind: light grey, orange, blue, yellow.
+std::array<std::uint8_t, 3> evidence_color(VertexEvidence e);
 
 struct ExtractStats {
   std::size_t cells_visited = 0;
@@ -39,6 +58,8 @@ struct ExtractStats {
 struct ExtractResult {
   Mesh mesh;  ///< metres, world frame, outward normals
   ExtractStats stats;
+  /// One entry per mesh vertex when ExtractParams::vertex_evidence is set, else empty.
+  std::vector<VertexEvidence> vertex_evidence;
 };
 
 /// Extracts the closed surface. Throws Error(no_surface) when the volume is all inside or

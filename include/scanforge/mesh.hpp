@@ -18,6 +18,10 @@ namespace scanforge {
 struct Mesh {
   std::vector<Vec3f> positions;
   std::vector<Vec3f> normals;  ///< per-vertex unit normals, or empty
+  /// Per-vertex colours (8-bit red, green, blue), or empty. Written to PLY (red, green, blue
+  /// uchar properties) and OBJ ("v x y z r g b", components 0-1); STL and OFF have no place
+  /// for them and refuse a coloured mesh rather than drop the colours silently.
+  std::vector<std::array<std::uint8_t, 3>> colors;
   std::vector<std::array<std::uint32_t, 3>> triangles;
 };
 
@@ -26,6 +30,9 @@ enum class MeshFormat { stl, obj, ply, off };
 /// Format from a path's extension (case-insensitive). Throws Error(invalid_input) naming the
 /// path for an unknown extension.
 MeshFormat mesh_format_from_path(const std::filesystem::path& path);
+
+/// Whether the format stores per-vertex colours (Mesh::colors): PLY and OBJ.
+bool mesh_format_has_colors(MeshFormat format);
 
 /// Reads STL (binary or ASCII; vertices welded by exact coordinates, as slicers do), OBJ
 /// (v/f, polygons fan-triangulated, negative indices), PLY (ascii, binary little/big endian)
@@ -84,7 +91,8 @@ MeshCheckReport check_mesh(const Mesh& mesh);
 /// JSON object with every field above.
 std::string to_json(const MeshCheckReport& report);
 
-/// Applies p' = scale * (T * p) to positions and rotates normals. Returns a new mesh.
+/// Applies p' = scale * (T * p) to positions and rotates normals (colours are kept). Returns a
+/// new mesh.
 Mesh transformed(const Mesh& mesh, const Rigid3d& T, double scale = 1.0);
 /// The same, in the given mesh's own arrays (no second copy of a large mesh in memory).
 Mesh transformed(Mesh&& mesh, const Rigid3d& T, double scale = 1.0);

@@ -199,7 +199,35 @@ ExtractResult finish_extraction(const ExtractPlan& plan, RawSurface&& raw, const
     stats.area_base_m2 += s.base;
   }
   result.stats = stats;
+  if (params.vertex_evidence) {
+    // From the same flags as the areas above: on a padding edge = the box, an edge with an
+    // unobserved end = the policy's closure, between two clamped values = not measured (the
+    // occupied band against free space), anything else = measured.
+    result.vertex_evidence.resize(vflags.size());
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, vflags.size(), 65536),
+                      [&](const tbb::blocked_range<std::size_t>& r) {
+      for (std::size_t v = r.begin(); v != r.end(); ++v)
+        result.vertex_evidence[v] = (vflags[v] & mc::kFlagBoxMask)      ? VertexEvidence::box
+                                    : (vflags[v] & mc::kFlagUnobserved) ? VertexEvidence::unobserved
+                                    : (vflags[v] & mc::kFlagUnmeasured) ? VertexEvidence::inferred
+                                                                        : VertexEvidence::measured;
+    });
+  }
   return result;
 }
 
 }  // namespace scanforge::extract_detail
+
+namespace scanforge {
+
+std::array<std::uint8_t, 3> evidence_color(VertexEvidence e) {
+  switch (e) {
+    case VertexEvidence::unobserved: return {235, 120, 30};
+    case VertexEvidence::box: return {60, 120, 220};
+    case VertexEvidence::inferred: return {240, 200, 40};
+    case VertexEvidence::measured: break;
+  }
+  return {190, 190, 190};
+}
+
+}  // namespace scanforge

@@ -30,6 +30,10 @@ constexpr std::uint8_t kFlagUnobserved = 1;  ///< the edge has an unobserved end
 constexpr int kFlagBoxShift = 1;             ///< bits 1..3: box face + 1 of a padding edge
 constexpr std::uint8_t kFlagBoxMask = 7 << kFlagBoxShift;
 constexpr std::uint8_t kFlagNoGradient = 1 << 4;  ///< normal must come from the triangles
+/// An end of the edge holds a clamped value (+-1): every observation put that voxel at least a
+/// truncation distance (several voxels) from the measured surface, so a crossing one voxel away
+/// is not where a depth put it (the occupied band, the policy or the box meeting free space).
+constexpr std::uint8_t kFlagUnmeasured = 1 << 5;
 
 /// Sample index of corner c of the cell (lx, ly, lz).
 SF_HD constexpr int corner_sample(int lx, int ly, int lz, int c) {
@@ -105,7 +109,10 @@ SF_HD void edge_vertex(const BlockFrame& s, int e, int lx, int ly, int lz, EdgeV
     box_face = 2 * a + 1;
   const double t = box_face >= 0 ? 0.5 : edge_crossing_t(s.val[i0], s.val[i1]);
   for (int k = 0; k < 3; ++k) out.p[k] = s.origin[k] + s.h * (double(P[k] - 1) + (k == a ? t : 0.0));
-  out.flags = std::uint8_t(((s.unobs[i0] | s.unobs[i1]) ? kFlagUnobserved : 0) | ((box_face + 1) << kFlagBoxShift));
+  const float v0 = s.val[i0], v1 = s.val[i1];
+  const bool unmeasured = v0 <= -1.0f || v0 >= 1.0f || v1 <= -1.0f || v1 >= 1.0f;
+  out.flags = std::uint8_t(((s.unobs[i0] | s.unobs[i1]) ? kFlagUnobserved : 0) | (unmeasured ? kFlagUnmeasured : 0) |
+                           ((box_face + 1) << kFlagBoxShift));
   if (s.normals) {
     for (int k = 0; k < 3; ++k) {
       const int d = axis_stride(k);
@@ -173,7 +180,7 @@ SF_HD bool emit_cell(const Tables& T, const BlockFrame& s, int lx, int ly, int l
         p[j] += vx.p[j];
         g[j] += vx.g[j];
       }
-      flags |= vx.flags & kFlagUnobserved;
+      flags |= vx.flags & (kFlagUnobserved | kFlagUnmeasured);
     }
     for (int j = 0; j < 3; ++j) p[j] /= double(cs.centre_size[k]);
     store_vertex(out, v++, p, g, flags, s.normals);

@@ -12,6 +12,7 @@
 #include <algorithm>
 #include <array>
 #include <bit>
+#include <cmath>
 #include <limits>
 #include <vector>
 
@@ -187,6 +188,9 @@ Mesh decode_stl(std::string_view bytes, const std::string& name, const Limits& l
 Mesh decode_obj(std::string_view bytes, const std::string& name, const Limits& limits) {
   Mesh m;
   std::vector<Vec3f> normals;
+  // "v x y z r g b" (components 0-1, the colour extension): kept only when every vertex has one.
+  std::vector<std::array<std::uint8_t, 3>> colors;
+  bool all_vertices_have_colors = true;
   // Per corner, the normal index it names (or -1), to map "vn" onto vertices afterwards.
   std::vector<long long> corner_normal;
   bool all_corners_have_normals = true;
@@ -213,6 +217,22 @@ Mesh decode_obj(std::string_view bytes, const std::string& name, const Limits& l
           fail_limit(name, "OBJ holds more than " + std::to_string(limits.max_mesh_vertices) + " vertices",
                      limits.max_mesh_vertices, "max_mesh_vertices");
         m.positions.push_back({xyz[0], xyz[1], xyz[2]});
+        if (all_vertices_have_colors) {
+          float rgb[3];
+          int n = 0;
+          std::string_view t;
+          while (n < 4 && next_token(rest, t)) {
+            if (n < 3 && !(parse_float(t, rgb[n]) && rgb[n] >= 0.0f && rgb[n] <= 1.0f)) n = 4;  // not a colour
+            ++n;
+          }
+          if (n == 3) {
+            colors.push_back({std::uint8_t(std::lround(rgb[0] * 255.0f)), std::uint8_t(std::lround(rgb[1] * 255.0f)),
+                              std::uint8_t(std::lround(rgb[2] * 255.0f))});
+          } else {
+            all_vertices_have_colors = false;
+            colors = {};
+          }
+        }
       } else {
         if (normals.size() >= limits.max_mesh_vertices)
           fail_limit(name, "OBJ holds more than " + std::to_string(limits.max_mesh_vertices) + " normals",
@@ -285,6 +305,7 @@ Mesh decode_obj(std::string_view bytes, const std::string& name, const Limits& l
   if (max_vn > normals.size())
     fail_line(name, max_vn_line, "normal index " + std::to_string(max_vn) + " is out of range (the file has " +
                                      std::to_string(normals.size()) + " normals)");
+  if (all_vertices_have_colors && colors.size() == m.positions.size()) m.colors = std::move(colors);
   // Keep normals only when they map one-to-one onto vertices ("f a//a" as our writer emits, or
   // any indexing where each vertex always gets the same normal and every vertex gets one).
   if (!normals.empty() && all_corners_have_normals && !m.triangles.empty()) {

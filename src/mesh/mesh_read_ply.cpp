@@ -188,18 +188,22 @@ void read_body(Source& src, const std::vector<PlyElement>& elements, std::uint64
   std::vector<std::uint32_t> poly;
   for (const PlyElement& el : elements) {
     const bool is_vertex = el.name == "vertex", is_face = el.name == "face";
-    int slot[6] = {-1, -1, -1, -1, -1, -1};  // property index -> x y z nx ny nz
+    // Property index -> x y z nx ny nz red green blue (colours only as uchar, as written here).
+    int slot[9] = {-1, -1, -1, -1, -1, -1, -1, -1, -1};
     if (is_vertex) {
-      static const char* want[6] = {"x", "y", "z", "nx", "ny", "nz"};
+      static const char* want[9] = {"x", "y", "z", "nx", "ny", "nz", "red", "green", "blue"};
       for (std::size_t k = 0; k < el.props.size(); ++k)
-        for (int w = 0; w < 6; ++w)
-          if (!el.props[k].is_list && el.props[k].name == want[w]) slot[w] = int(k);
+        for (int w = 0; w < 9; ++w)
+          if (!el.props[k].is_list && el.props[k].name == want[w] && (w < 6 || el.props[k].type == PlyType::u8))
+            slot[w] = int(k);
     }
     const bool normals = is_vertex && slot[3] >= 0 && slot[4] >= 0 && slot[5] >= 0;
+    const bool colors = is_vertex && slot[6] >= 0 && slot[7] >= 0 && slot[8] >= 0;
     if (normals) m.normals.resize(nv);
+    if (colors) m.colors.resize(nv);
     for (std::uint64_t i = 0; i < el.count; ++i) {
       src.at(el.name.c_str(), i);
-      double v[6] = {0, 0, 0, 0, 0, 0};
+      double v[9] = {0, 0, 0, 0, 0, 0, 0, 0, 0};
       for (std::size_t k = 0; k < el.props.size(); ++k) {
         const PlyProperty& p = el.props[k];
         if (p.is_list) {
@@ -227,7 +231,7 @@ void read_body(Source& src, const std::vector<PlyElement>& elements, std::uint64
           continue;
         }
         int w = -1;
-        for (int s = 0; s < 6; ++s)
+        for (int s = 0; s < 9; ++s)
           if (slot[s] == int(k)) w = s;
         if (w >= 0)
           v[w] = src.real(p.type);
@@ -244,6 +248,7 @@ void read_body(Source& src, const std::vector<PlyElement>& elements, std::uint64
           if (!std::isfinite(n.x) || !std::isfinite(n.y) || !std::isfinite(n.z)) src.error("normal is not finite");
           m.normals[i] = n;
         }
+        if (colors) m.colors[i] = {std::uint8_t(v[6]), std::uint8_t(v[7]), std::uint8_t(v[8])};
       }
     }
   }

@@ -57,6 +57,13 @@ void validate_for_writing(const Mesh& mesh, MeshFormat format, const std::string
   if (!mesh.normals.empty() && mesh.normals.size() != V)
     throw Error(ErrorKind::invalid_input, who + ": cannot write: the mesh has " + std::to_string(mesh.normals.size()) +
                                               " normals for " + std::to_string(V) + " vertices");
+  if (!mesh.colors.empty() && mesh.colors.size() != V)
+    throw Error(ErrorKind::invalid_input, who + ": cannot write: the mesh has " + std::to_string(mesh.colors.size()) +
+                                              " vertex colours for " + std::to_string(V) + " vertices");
+  if (!mesh.colors.empty() && (format == MeshFormat::stl || format == MeshFormat::off))
+    throw Error(ErrorKind::invalid_input,
+                who + ": cannot write vertex colours to " + (format == MeshFormat::stl ? "STL" : "OFF") +
+                    ", which has no place for them; use a .ply or .obj file name");
   for (std::size_t v = 0; v < V; ++v) {
     const Vec3f& p = mesh.positions[v];
     if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z))
@@ -106,14 +113,20 @@ void encode_obj(const Mesh& mesh, const Sink& sink) {
   std::string& b = w.buf();
   b += "# ScanForge OBJ: " + std::to_string(mesh.positions.size()) + " vertices, " +
        std::to_string(mesh.triangles.size()) + " triangles\n";
-  const bool normals = !mesh.normals.empty();
-  for (const Vec3f& p : mesh.positions) {
+  const bool normals = !mesh.normals.empty(), colors = !mesh.colors.empty();
+  for (std::size_t v = 0; v < mesh.positions.size(); ++v) {
+    const Vec3f& p = mesh.positions[v];
     b += "v ";
     w.put_float(p.x);
     b += ' ';
     w.put_float(p.y);
     b += ' ';
     w.put_float(p.z);
+    if (colors)  // the "v x y z r g b" extension MeshLab, Blender and CloudCompare read
+      for (std::uint8_t c : mesh.colors[v]) {
+        b += ' ';
+        w.put_float(float(c) / 255.0f);
+      }
     b += '\n';
     w.maybe_flush();
   }
@@ -147,17 +160,20 @@ void encode_obj(const Mesh& mesh, const Sink& sink) {
 void encode_ply(const Mesh& mesh, const Sink& sink) {
   ChunkWriter w(sink);
   std::string& b = w.buf();
-  const bool normals = !mesh.normals.empty();
+  const bool normals = !mesh.normals.empty(), colors = !mesh.colors.empty();
   b += "ply\nformat binary_little_endian 1.0\ncomment ScanForge\n";
   b += "element vertex " + std::to_string(mesh.positions.size()) + "\n";
   b += "property float x\nproperty float y\nproperty float z\n";
   if (normals) b += "property float nx\nproperty float ny\nproperty float nz\n";
+  if (colors) b += "property uchar red\nproperty uchar green\nproperty uchar blue\n";
   b += "element face " + std::to_string(mesh.triangles.size()) + "\n";
   b += "property list uchar uint vertex_indices\nend_header\n";
   for (std::size_t v = 0; v < mesh.positions.size(); ++v) {
     for (int k = 0; k < 3; ++k) meshio::append_le<float>(b, mesh.positions[v][k]);
     if (normals)
       for (int k = 0; k < 3; ++k) meshio::append_le<float>(b, mesh.normals[v][k]);
+    if (colors)
+      for (std::uint8_t c : mesh.colors[v]) b += char(c);
     w.maybe_flush();
   }
   for (const auto& t : mesh.triangles) {
@@ -216,6 +232,8 @@ MeshFormat mesh_format_from_path(const std::filesystem::path& path) {
                                             "'; use a .stl, .obj, .ply or .off file name");
 }
 
+bool mesh_format_has_colors(MeshFormat format) { return format == MeshFormat::ply || format == MeshFormat::obj; }
+
 std::string encode_mesh(const Mesh& mesh, MeshFormat format) {
   validate_for_writing(mesh, format, "mesh");
   std::string out;
@@ -248,6 +266,7 @@ Mesh transformed(const Mesh& mesh, const Rigid3d& T, double scale) {
   out.triangles = mesh.triangles;
   out.positions = mesh.positions;
   out.normals = mesh.normals;
+  out.colors = mesh.colors;
   return transformed(std::move(out), T, scale);
 }
 

@@ -71,9 +71,27 @@ Mesh pipeline_detail::to_output_frame(Mesh&& volume_mesh, bool world_frame, cons
   return transformed(std::move(volume_mesh), T, 1000.0);
 }
 
+MeshFormat pipeline_detail::output_format(const std::filesystem::path& output, const ExtractParams& extraction) {
+  const MeshFormat fmt = mesh_format_from_path(output);
+  if (extraction.vertex_evidence && !mesh_format_has_colors(fmt))
+    throw Error(ErrorKind::invalid_input, output.string() +
+                                              ": evidence colours need a .ply or .obj file name (STL and OFF store "
+                                              "no vertex colours)");
+  return fmt;
+}
+
+Mesh pipeline_detail::colored_by_evidence(ExtractResult&& ex) {
+  Mesh m = std::move(ex.mesh);
+  if (!ex.vertex_evidence.empty()) {
+    m.colors.resize(ex.vertex_evidence.size());
+    for (std::size_t v = 0; v < m.colors.size(); ++v) m.colors[v] = evidence_color(ex.vertex_evidence[v]);
+  }
+  return m;
+}
+
 FinishReport finish_volume(const TsdfVolume& volume, const FinishOptions& opt) {
   FinishReport rep;
-  const MeshFormat fmt = mesh_format_from_path(opt.output);
+  const MeshFormat fmt = pipeline_detail::output_format(opt.output, opt.extraction);
   auto t0 = Clock::now();
   // STL stores facet normals computed from the triangles, never vertex normals: don't compute
   // (and transform) per-vertex normals that the file would drop.
@@ -88,7 +106,8 @@ FinishReport finish_volume(const TsdfVolume& volume, const FinishOptions& opt) {
 
   auto t1 = Clock::now();
   const Mesh out =
-      pipeline_detail::to_output_frame(std::move(ex.mesh), opt.world_frame, opt.T_world_volume, opt.up_in_volume);
+      pipeline_detail::to_output_frame(pipeline_detail::colored_by_evidence(std::move(ex)), opt.world_frame,
+                                       opt.T_world_volume, opt.up_in_volume);
   if (opt.verify)
     pipeline_detail::write_verified_mesh(opt.output, out, fmt);
   else
@@ -100,7 +119,7 @@ FinishReport finish_volume(const TsdfVolume& volume, const FinishOptions& opt) {
 }
 
 FinishReport remesh(const RemeshOptions& opt) {
-  (void)mesh_format_from_path(opt.finish.output);
+  (void)pipeline_detail::output_format(opt.finish.output, opt.finish.extraction);
   TsdfVolume vol = load_volume(opt.volume, opt.limits);
   FinishOptions fo = opt.finish;
   fo.release_volume = [&vol, release = opt.finish.release_volume] {

@@ -10,6 +10,7 @@
 #include "scanforge/error.hpp"
 #include "scanforge/mesh.hpp"
 #include "scanforge/pipeline.hpp"
+#include "pipeline/verified_write.hpp"
 #include "refine/refine.hpp"
 
 namespace scanforge {
@@ -89,7 +90,7 @@ int support_face_for_up(const Vec3d& up) {
 ReconstructReport reconstruct(const ReconstructOptions& opt, const ProgressFn& progress) {
   ReconstructReport rep;
   if (opt.output.empty()) throw Error(ErrorKind::invalid_input, "no output file given (-o OUTPUT)");
-  (void)mesh_format_from_path(opt.output);  // fail early on an unknown extension
+  (void)pipeline_detail::output_format(opt.output, opt.extraction);  // fail early on an unknown extension
   if (!(opt.voxel_size_m > 0) || !std::isfinite(opt.voxel_size_m))
     throw Error(ErrorKind::invalid_input, "--voxel must be a positive number of metres");
   CaptureOptions co;

@@ -419,7 +419,7 @@ std::filesystem::path ScanSession::finish(const std::filesystem::path& output, b
       g = evaluate_gate(s.cov, int(s.stats.frames_integrated), s.opt.gate);
     }
     if (!g.open && !force) throw Error(ErrorKind::invalid_state, "cannot finish yet: " + g.message);
-    (void)mesh_format_from_path(output);  // an unknown extension fails here, still scanning
+    (void)pipeline_detail::output_format(output, s.opt.extraction);  // an unknown extension fails here, still scanning
     box = *s.box;
     ScanState st;
     st.box = box;
@@ -448,7 +448,7 @@ std::filesystem::path ScanSession::finish(const std::filesystem::path& output, b
       s.emit(ScanPhase::processing, std::move(st));
     };
     FinishReport fr;
-    const MeshFormat fmt = mesh_format_from_path(output);
+    const MeshFormat fmt = pipeline_detail::output_format(output, s.opt.extraction);
     progress(0.05);
     const auto t0 = Clock::now();
     ExtractResult ex = extract_surface(volume, s.opt.extraction, s.opt.device);
@@ -482,7 +482,8 @@ std::filesystem::path ScanSession::finish(const std::filesystem::path& output, b
     progress(0.65);
     const auto t1 = Clock::now();
     const Mesh out =
-        pipeline_detail::to_output_frame(std::move(ex.mesh), s.opt.world_frame, box.T_world_box, Vec3d{0, 0, 1});
+        pipeline_detail::to_output_frame(pipeline_detail::colored_by_evidence(std::move(ex)), s.opt.world_frame,
+                                         box.T_world_box, Vec3d{0, 0, 1});
     progress(0.7);
     pipeline_detail::write_verified_mesh(output, out, fmt);  // checked while written
     fr.write_s = std::chrono::duration<double>(Clock::now() - t1).count();

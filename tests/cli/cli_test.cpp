@@ -2,10 +2,14 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <array>
+#include <cstring>
 #include <fstream>
+#include <map>
 #include <nlohmann/json.hpp>
 
 #include "common/test_util.hpp"
+#include "scanforge/extract.hpp"
 #include "scanforge/mesh.hpp"
 
 namespace fs = std::filesystem;
@@ -85,6 +89,66 @@ TEST(Cli, EveryFormatAndTheSavedVolumeRoundTrip) {
   // The re-extracted mesh has the same triangles as the one written by reconstruct.
   auto a = scanforge::read_mesh(tmp / "a.ply"), b = scanforge::read_mesh(tmp / "b.ply");
   EXPECT_EQ(a.triangles.size(), b.triangles.size());
+}
+
+// --evidence-colors: the same mesh, each vertex coloured by what placed it (measured grey,
+// inferred yellow, unobserved orange, box blue), in agreement with the report's closure areas;
+// the same colours from `mesh` on the saved volume; refused before any work for STL.
+TEST(Cli, EvidenceColorsMarkWhatTheScanMeasuredAndWhatItGuessed) {
+  sftest::TempDir tmp("sf-cli-evidence");
+  std::string out;
+  const fs::path vol = tmp / "v.npy", report = tmp / "r.json";
+  ASSERT_EQ(run_command(cli() + " reconstruct " + spot_capture().string() + " -o " + (tmp / "a.ply").string() +
+                            " --box " + suggested_box(spot_capture()) + " --evidence-colors --save-volume " +
+                            vol.string() + " --report " + report.string() + " -q",
+                        &out),
+            0)
+      << out;
+  ASSERT_EQ(run_command(cli() + " check " + (tmp / "a.ply").string(), &out), 0) << out;
+  ASSERT_EQ(run_command(cli() + " mesh " + vol.string() + " -o " + (tmp / "b.ply").string(), &out), 0) << out;
+  ASSERT_EQ(run_command(cli() + " mesh " + vol.string() + " --evidence-colors -o " + (tmp / "c.obj").string(), &out), 0)
+      << out;
+  const scanforge::Mesh a = scanforge::read_mesh(tmp / "a.ply"), b = scanforge::read_mesh(tmp / "b.ply"),
+                        c = scanforge::read_mesh(tmp / "c.obj");
+  EXPECT_TRUE(b.colors.empty());
+  ASSERT_EQ(a.colors.size(), a.positions.size());
+  EXPECT_EQ(c.colors, a.colors);
+  ASSERT_EQ(a.positions.size(), b.positions.size());
+  EXPECT_EQ(a.triangles, b.triangles);
+  EXPECT_EQ(0, std::memcmp(a.positions.data(), b.positions.data(), a.positions.size() * sizeof(a.positions[0])));
+  using scanforge::VertexEvidence;
+  std::map<std::array<std::uint8_t, 3>, std::size_t> count;
+  for (const auto& col : a.colors) ++count[col];
+  std::size_t known = 0;
+  for (VertexEvidence e : {VertexEvidence::measured, VertexEvidence::unobserved, VertexEvidence::box,
+                           VertexEvidence::inferred})
+    known += count[scanforge::evidence_color(e)];
+  EXPECT_EQ(known, a.colors.size()) << "a colour outside the evidence palette";
+  std::ifstream in(report);
+  const auto j = nlohmann::json::parse(in);
+  const double unobserved = j["closure"]["closed_against_unobserved_m2"].get<double>();
+  const double box = j["closure"]["closed_against_box_m2"].get<double>();
+  EXPECT_EQ(count[scanforge::evidence_color(VertexEvidence::unobserved)] > 0, unobserved > 0);
+  EXPECT_GT(box, 0.0);  // the flat base where the box cuts the feet
+  EXPECT_GT(count[scanforge::evidence_color(VertexEvidence::box)], 0u);
+  EXPECT_GT(count[scanforge::evidence_color(VertexEvidence::measured)], a.colors.size() / 2);
+  // The scan session colours its mesh the same way.
+  ASSERT_EQ(run_command(cli() + " scan " + spot_capture().string() + " --evidence-colors -q -o " +
+                            (tmp / "s.ply").string(),
+                        &out),
+            0)
+      << out;
+  const scanforge::Mesh s = scanforge::read_mesh(tmp / "s.ply");
+  EXPECT_EQ(s.colors.size(), s.positions.size());
+  EXPECT_TRUE(scanforge::check_mesh(s).printable);
+  // STL stores no colours: refused with exit code 2 before anything is read or written.
+  for (const std::string& cmd :
+       {"reconstruct " + spot_capture().string(), "mesh " + vol.string(), "scan " + spot_capture().string()}) {
+    const fs::path stl = tmp / "x.stl";
+    EXPECT_EQ(run_command(cli() + " " + cmd + " --evidence-colors -o " + stl.string(), &out), 2) << cmd << "\n" << out;
+    EXPECT_NE(out.find(".ply or .obj"), std::string::npos) << out;
+    EXPECT_FALSE(fs::exists(stl)) << cmd;
+  }
 }
 
 TEST(Cli, BadInputFailsCleanlyAndLeavesNothing) {

@@ -37,6 +37,14 @@ bool same_mesh(const Mesh& a, const Mesh& b) {
          std::memcmp(a.triangles.data(), b.triangles.data(), a.triangles.size() * sizeof(a.triangles[0])) == 0;
 }
 
+/// Weight 0 (never observed) for every voxel with z index below kc.
+void unobserve_layers_below(TsdfVolume& vol, int kc) {
+  const VolumeGeometry& g = vol.geometry();
+  for (int k = 0; k < kc; ++k)
+    for (int j = 0; j < g.ny; ++j)
+      for (int i = 0; i < g.nx; ++i) vol.at(i, j, k).weight = 0.0f;
+}
+
 TEST(ExtractCoverage, SphereCrossingTheBoundaryIsClosedByAFlatCap) {
   const double h = 0.002, r = 20 * h;
   const VolumeGeometry g = make_geometry(40, 48, 48, h, {0.1, 0.2, 0.3});
@@ -79,9 +87,7 @@ TEST(ExtractCoverage, SphereObservedFromOneSideIsClosed) {
   const Vec3d c{0.0003, -0.0004, 0.0002};
   TsdfVolume vol = sample_sdf(g, 3 * h, [&](Vec3d p) { return sphere_sdf(p, c, r); });
   const int kc = 24;  // voxels below this layer were never seen
-  for (int k = 0; k < kc; ++k)
-    for (int j = 0; j < g.ny; ++j)
-      for (int i = 0; i < g.nx; ++i) vol.at(i, j, k).weight = 0.0f;
+  unobserve_layers_below(vol, kc);
   ExtractParams p;
   p.min_weight = 0.5f;
   const ExtractResult res = extract_surface_cpu(vol, p);
@@ -95,6 +101,65 @@ TEST(ExtractCoverage, SphereObservedFromOneSideIsClosed) {
   const double z_cap = voxel_centre(g, 0, 0, kc).z - 0.5 * h;
   EXPECT_NEAR(rep.volume / ball_minus_cap(r, z_cap - c.z), 1.0, 0.03);
   expect_printable(res.mesh);
+}
+
+// What placed each vertex: a sphere cut by the -x face of the box, its lower half (z below the
+// centre layer) never observed. Every vertex left of the box face is the cut, every vertex
+// the policy placed lies in the unobserved half, the observed half is measured, and asking for
+// the evidence changes nothing of the mesh.
+TEST(ExtractCoverage, VertexEvidenceSaysWhatPlacedEachVertex) {
+  const double h = 0.002, r = 16 * h;
+  const VolumeGeometry g = make_geometry(40, 48, 48, h, {0.1, 0.2, 0.3});
+  const Vec3d c = voxel_centre(g, 8, 24, 24) + Vec3d{0.0003, 0.0002, -0.0004};
+  TsdfVolume vol = sample_sdf(g, 4 * h, [&](Vec3d p) { return sphere_sdf(p, c, r); });
+  const int kc = 24;
+  unobserve_layers_below(vol, kc);
+  ExtractParams p;
+  p.min_weight = 0.5f;
+  const ExtractResult plain = extract_surface_cpu(vol, p);
+  EXPECT_TRUE(plain.vertex_evidence.empty());
+  p.vertex_evidence = true;
+  const ExtractResult res = extract_surface_cpu(vol, p);
+  EXPECT_TRUE(same_mesh(plain.mesh, res.mesh));
+  ASSERT_EQ(res.vertex_evidence.size(), res.mesh.positions.size());
+  const double z_first = voxel_centre(g, 0, 0, kc).z;  // the first observed layer
+  std::size_t n[4] = {0, 0, 0, 0};
+  for (std::size_t v = 0; v < res.mesh.positions.size(); ++v) {
+    const Vec3f q = res.mesh.positions[v];
+    const VertexEvidence e = res.vertex_evidence[v];
+    ++n[int(e)];
+    if (q.x < g.origin_m.x) {
+      EXPECT_EQ(e, VertexEvidence::box) << "vertex " << v << " lies on the box cut";
+      continue;
+    }
+    EXPECT_NE(e, VertexEvidence::box) << "vertex " << v << " is inside the box";
+    if (q.z > z_first + h) {
+      EXPECT_NE(e, VertexEvidence::unobserved) << "vertex " << v << " lies among observed voxels";
+    }
+    if (e == VertexEvidence::unobserved) {
+      EXPECT_LT(q.z, z_first + 1e-9) << "vertex " << v;
+    }
+  }
+  EXPECT_GT(n[int(VertexEvidence::measured)], 1000u);
+  EXPECT_GT(n[int(VertexEvidence::unobserved)], 100u);
+  EXPECT_GT(n[int(VertexEvidence::box)], 50u);
+  // The observed surface of an analytic field is measured everywhere: no clamped value is
+  // within a voxel of the zero crossing when the truncation spans four voxels.
+  for (std::size_t v = 0; v < res.mesh.positions.size(); ++v)
+    if (res.mesh.positions[v].z > z_first + h && res.mesh.positions[v].x > g.origin_m.x) {
+      EXPECT_EQ(res.vertex_evidence[v], VertexEvidence::measured) << "vertex " << v;
+    }
+  // A solid seen from one side with its back assumed: a slab of -1 (what the occupied band
+  // writes) against +1 is all inferred.
+  TsdfVolume slab(make_geometry(20, 20, 20, h));
+  for (int k = 0; k < 20; ++k)
+    for (int j = 0; j < 20; ++j)
+      for (int i = 0; i < 20; ++i)
+        slab.at(i, j, k) = Voxel{(i >= 5 && i < 15 && j >= 5 && j < 15 && k >= 5 && k < 15) ? -1.0f : 1.0f, 1.0f};
+  slab.mark_all_touched();
+  const ExtractResult sr = extract_surface_cpu(slab, p);
+  ASSERT_EQ(sr.vertex_evidence.size(), sr.mesh.positions.size());
+  for (VertexEvidence e : sr.vertex_evidence) EXPECT_EQ(e, VertexEvidence::inferred);
 }
 
 TEST(ExtractCoverage, FullyObservedBandGivesOneSolidWithoutInnerShell) {

@@ -161,8 +161,49 @@ RandomCase make_case(std::uint64_t seed, int max_side) {
   p.min_component_fraction = std::vector<double>{0.0, 0.05, 0.5}[pick(3)];
   p.support_face = pick(7) - 1;
   p.compute_normals = pick(5) != 0;
-  desc << (p.keep_all ? " keep_all" : "");
+  p.vertex_evidence = pick(2) == 0;
+  desc << (p.keep_all ? " keep_all" : "") << (p.vertex_evidence ? " evidence" : "");
   return {std::move(vol), p, desc.str()};
+}
+
+/// Each edge vertex's evidence against the reference field at the edge's two ends (padded
+/// coordinates): the box when an end is padding, unobserved when an end is, inferred when an
+/// end holds a clamped value, else measured. Centre vertices only need a valid kind.
+std::string check_evidence(const ExtractResult& res, const VolumeGeometry& g, const ReferenceField& ref) {
+  if (res.vertex_evidence.size() != res.mesh.positions.size()) return "vertex evidence count != vertex count";
+  const int n[3] = {g.nx, g.ny, g.nz};
+  for (std::size_t v = 0; v < res.mesh.positions.size(); ++v) {
+    const int kind = int(res.vertex_evidence[v]);
+    if (kind < 0 || kind > 3) return "vertex " + std::to_string(v) + " has no valid evidence";
+    double c[3];
+    int on_line = 0, axis = -1;
+    int lo[3];
+    for (int a = 0; a < 3; ++a) {
+      c[a] = (double(res.mesh.positions[v][a]) - g.origin_m[a]) / g.voxel_size_m + 1.0;
+      if (std::abs(c[a] - std::round(c[a])) < 2e-3) {
+        ++on_line;
+        lo[a] = int(std::lround(c[a]));
+      } else {
+        axis = a;
+        lo[a] = int(std::floor(c[a]));
+      }
+    }
+    if (on_line != 2) continue;  // a centre vertex
+    int hi[3] = {lo[0], lo[1], lo[2]};
+    ++hi[axis];
+    const bool pad = lo[axis] == 0 || hi[axis] == n[axis] + 1;
+    const std::size_t i0 = ref.idx(lo[0], lo[1], lo[2]), i1 = ref.idx(hi[0], hi[1], hi[2]);
+    const bool unobs = ref.unobserved[i0] || ref.unobserved[i1];
+    const bool clamped = std::abs(ref.value[i0]) >= 1.0f || std::abs(ref.value[i1]) >= 1.0f;
+    const VertexEvidence want = pad       ? VertexEvidence::box
+                                : unobs   ? VertexEvidence::unobserved
+                                : clamped ? VertexEvidence::inferred
+                                          : VertexEvidence::measured;
+    if (res.vertex_evidence[v] != want)
+      return "vertex " + std::to_string(v) + " has evidence " + std::to_string(kind) + ", the reference field says " +
+             std::to_string(int(want));
+  }
+  return "";
 }
 
 /// Runs one case; returns an empty string on success, else what went wrong.
@@ -197,6 +238,11 @@ std::string run_case(const RandomCase& rc, bool& threw) {
       if (!(std::abs(norm(to_d(n)) - 1.0) < 1e-5)) return "a normal is not unit length";
   } else if (!res.mesh.normals.empty()) {
     return "normals although compute_normals is off";
+  }
+  if (!rc.params.vertex_evidence && !res.vertex_evidence.empty()) return "vertex evidence nobody asked for";
+  if (rc.params.vertex_evidence) {
+    const std::string e = check_evidence(res, rc.volume.geometry(), ref);
+    if (!e.empty()) return e;
   }
   if (rc.params.keep_all) {
     const VertexPlacement vp = check_vertex_placement(res.mesh, rc.volume.geometry());

@@ -149,6 +149,9 @@ void expect_same_extraction(const TsdfVolume& vol, const ExtractParams& p) {
   EXPECT_EQ(a.stats.ambiguous_faces, b.stats.ambiguous_faces);
   EXPECT_EQ(a.stats.cells_visited, b.stats.cells_visited);
   EXPECT_EQ(a.stats.area_m2, b.stats.area_m2);
+  EXPECT_EQ(a.stats.area_closed_unobserved_m2, b.stats.area_closed_unobserved_m2);
+  EXPECT_TRUE(a.vertex_evidence == b.vertex_evidence);
+  EXPECT_EQ(a.vertex_evidence.size(), p.vertex_evidence ? a.mesh.positions.size() : 0u);
   std::printf("[ parity   ] %zu vertices, %zu triangles: identical\n", b.mesh.positions.size(), b.mesh.triangles.size());
 }
 
@@ -160,6 +163,9 @@ TEST(CudaParity, SameMeshFromTheSameVolume) {
   p.compute_normals = false;
   p.keep_all = true;
   p.min_weight = 0.0f;
+  expect_same_extraction(vol, p);
+  p = ExtractParams{};
+  p.vertex_evidence = true;
   expect_same_extraction(vol, p);
 }
 

@@ -36,6 +36,7 @@ void expect_identical(const Mesh& a, const Mesh& b) {
   ASSERT_EQ(a.positions.size(), b.positions.size());
   ASSERT_EQ(a.triangles.size(), b.triangles.size());
   ASSERT_EQ(a.normals.size(), b.normals.size());
+  ASSERT_EQ(a.colors, b.colors);
   for (std::size_t i = 0; i < a.positions.size(); ++i)
     ASSERT_TRUE(same_bits(a.positions[i], b.positions[i])) << "vertex " << i;
   for (std::size_t i = 0; i < a.normals.size(); ++i)
@@ -173,6 +174,48 @@ TEST(MeshIo, NormalsRoundTripInObjAndPly) {
   std::string ply = encode_mesh(m, MeshFormat::ply);
   EXPECT_NE(ply.find("property float nx\n"), std::string::npos);
   EXPECT_EQ(ply.rfind("ply\nformat binary_little_endian 1.0\n", 0), 0u);
+}
+
+// Vertex colours (the evidence map of --evidence-colors): every byte value survives PLY and
+// OBJ, with and without normals; a colour per vertex or none; STL and OFF, which cannot store
+// them, refuse rather than drop them; a rigid transform keeps them.
+TEST(MeshIo, VertexColorsRoundTripInPlyAndObjAndAreRefusedElsewhere) {
+  Mesh m = make_icosahedron();
+  for (std::size_t v = 0; v < m.positions.size(); ++v)
+    m.colors.push_back({std::uint8_t(v * 23), std::uint8_t(255 - v * 11), std::uint8_t(v % 2 ? 255 : 0)});
+  m.colors[1] = {0, 128, 255};
+  TempDir dir("sf-mesh");
+  for (bool normals : {false, true}) {
+    if (normals)
+      for (const auto& p : m.positions) m.normals.push_back(to_f(normalized(to_d(p))));
+    for (const char* name : {"c.obj", "c.ply"}) {
+      SCOPED_TRACE(std::string(name) + (normals ? " with normals" : ""));
+      write_mesh(dir / name, m);
+      expect_identical(m, read_mesh(dir / name));
+    }
+  }
+  const std::string ply = encode_mesh(m, MeshFormat::ply);
+  EXPECT_NE(ply.find("property uchar red\nproperty uchar green\nproperty uchar blue\n"), std::string::npos);
+  const std::string obj = encode_mesh(m, MeshFormat::obj);
+  EXPECT_NE(obj.find(" 0 0.501960814 1\n"), std::string::npos) << obj.substr(0, 300);
+  for (MeshFormat f : {MeshFormat::stl, MeshFormat::off})
+    expect_error([&] { encode_mesh(m, f); }, ErrorKind::invalid_input, "vertex colours");
+  EXPECT_FALSE(fs::exists(dir / "c.stl"));
+  expect_error([&] { write_mesh(dir / "c.stl", m); }, ErrorKind::invalid_input, "use a .ply or .obj");
+  EXPECT_FALSE(fs::exists(dir / "c.stl"));
+  Mesh bad = m;
+  bad.colors.pop_back();
+  expect_error([&] { encode_mesh(bad, MeshFormat::ply); }, ErrorKind::invalid_input, "vertex colours for");
+  Rigid3d T;
+  T.t = {1, 2, 3};
+  EXPECT_EQ(transformed(m, T, 1000.0).colors, m.colors);
+  // An OBJ whose vertices do not all carry a colour has none; "v x y z w" is not a colour.
+  write_bytes(dir / "mixed.obj", "v 0 0 0 1 0 0\nv 1 0 0\nv 0 1 0 0 0 1\nf 1 2 3\n");
+  EXPECT_TRUE(read_mesh(dir / "mixed.obj").colors.empty());
+  write_bytes(dir / "w.obj", "v 0 0 0 0.5\nv 1 0 0 0.5\nv 0 1 0 0.5\nf 1 2 3\n");
+  EXPECT_TRUE(read_mesh(dir / "w.obj").colors.empty());
+  write_bytes(dir / "big.obj", "v 0 0 0 2 0 0\nv 1 0 0 2 0 0\nv 0 1 0 2 0 0\nf 1 2 3\n");
+  EXPECT_TRUE(read_mesh(dir / "big.obj").colors.empty());
 }
 
 TEST(MeshIo, ObjWithoutNormalsWritesPlainFaces) {
