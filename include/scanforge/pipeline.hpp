@@ -69,6 +69,8 @@ namespace scanforge {
 /// Options of the finish step shared by reconstruct, mesh and the scan session.
 struct FinishOptions {
   std::filesystem::path output;     ///< .stl, .obj or .ply
+  /// With extraction.vertex_evidence the written mesh is coloured by it (evidence_color; a .ply
+  /// or .obj output, else Error(invalid_input) before the extraction).
   ExtractParams extraction;
   Device device = Device::auto_select;
   bool world_frame = false;         ///< metres in the capture's world frame instead of printer mm

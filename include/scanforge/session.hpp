@@ -251,7 +251,8 @@ struct SessionOptions {
   double voxel_size_m = 0.002;
   double truncation_m = 0;            ///< 0 = 4 voxels
   IntegrationParams integration;      ///< truncation_m is overwritten from above
-  ExtractParams extraction;           ///< support_face is set to 4 (-z, the base on the plane)
+  ExtractParams extraction;           ///< support_face is set to 4 (-z, the base on the plane);
+                                      ///< vertex_evidence colours the written mesh (.ply, .obj)
   Device device = Device::auto_select;
   Limits limits = default_limits();   ///< max_volume_bytes bounds the box's volume
   /// Gravity up in world coordinates (CaptureInfo::world_up); empty = estimate it.
