@@ -1,7 +1,7 @@
 // Mesh readers used by `scanforge check` and `simulate` (one target per format, chosen by
 // SF_FUZZ_MESH_FORMAT). A mesh that parses is also checked (check_mesh, what `check` runs next)
 // and round-tripped through the PLY and OBJ writers: reading what we wrote must give back the
-// same positions, normals and triangles bit for bit.
+// same positions, normals, vertex colours and triangles bit for bit.
 #include <cstring>
 
 #include <oneapi/tbb/global_control.h>
@@ -20,7 +20,8 @@ bool same_bits(const std::vector<Vec3f>& a, const std::vector<Vec3f>& b) {
 }
 
 bool same(const Mesh& a, const Mesh& b, bool normals) {
-  return a.triangles == b.triangles && same_bits(a.positions, b.positions) && (!normals || same_bits(a.normals, b.normals));
+  return a.triangles == b.triangles && same_bits(a.positions, b.positions) &&
+         (!normals || same_bits(a.normals, b.normals)) && a.colors == b.colors;
 }
 
 void round_trip(const Mesh& m, MeshFormat f, const char* what) {
@@ -56,6 +57,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
       sffuzz::finding("mesh over its limits was accepted", name);
     if (!m.normals.empty() && m.normals.size() != m.positions.size())
       sffuzz::finding("normals do not match vertices", name);
+    if (!m.colors.empty() && m.colors.size() != m.positions.size())
+      sffuzz::finding("vertex colours do not match vertices", name);
     for (const auto& t : m.triangles)
       for (std::uint32_t i : t)
         if (i >= m.positions.size()) sffuzz::finding("triangle index out of range was accepted", name);

@@ -36,9 +36,11 @@ enum class VertexEvidence : std::uint8_t {
   unobserved = 1,  ///< next to a voxel no frame observed: closed there by the unobserved-space
                    ///< policy (docs/WATERTIGHT.md), a guess rather than a measurement
   box = 2,         ///< on the volume's boundary: the surface cut by the box (the flat base)
-  inferred = 3,    ///< between voxels that only the occupied band behind the depths reached and
-                   ///< free space: the far side of a part seen from one side, its thickness
-                   ///< assumed (IntegrationParams::behind_trunc), not measured
+  inferred = 3,    ///< next to an observed voxel holding a clamped value (+-1), which every frame
+                   ///< saw a truncation distance or more from its depth, so no depth put the
+                   ///< surface one voxel from it: typically the far side of a part seen from one
+                   ///< side, where the occupied band (IntegrationParams::behind_trunc) meets
+                   ///< free space, its thickness assumed rather than measured
 };
 
 /// The colour `--evidence-colors` gives each kind: light grey, orange, blue, yellow.

@@ -201,8 +201,8 @@ ExtractResult finish_extraction(const ExtractPlan& plan, RawSurface&& raw, const
   result.stats = stats;
   if (params.vertex_evidence) {
     // From the same flags as the areas above: on a padding edge = the box, an edge with an
-    // unobserved end = the policy's closure, between two clamped values = not measured (the
-    // occupied band against free space), anything else = measured.
+    // unobserved end = the policy's closure, an edge with a clamped end = not placed by a depth
+    // (mc::kFlagUnmeasured), anything else = measured.
     result.vertex_evidence.resize(vflags.size());
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, vflags.size(), 65536),
                       [&](const tbb::blocked_range<std::size_t>& r) {
