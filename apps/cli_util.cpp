@@ -102,10 +102,10 @@ void print_summary(const ReconstructReport& r) {
   std::printf("mesh        %zu triangles, %zu vertices, %zu component(s) kept, %zu dropped\n", r.triangles,
               r.vertices, e.components_kept, e.components_dropped);
   if (e.area_m2 > 0)
-    std::printf("closure     %.1f%% of the surface closed against unobserved space, %.1f%% against the box "
-                "(flat base %.4g m2)\n",
-                100 * e.area_closed_unobserved_m2 / e.area_m2, 100 * e.area_closed_box_m2 / e.area_m2,
-                e.area_base_m2);
+    std::printf("closure     %.1f%% of the surface closed against unobserved space, %.1f%% inferred (a back "
+                "assumed, not measured), %.1f%% against the box (flat base %.4g m2)\n",
+                100 * e.area_closed_unobserved_m2 / e.area_m2, 100 * e.area_inferred_m2 / e.area_m2,
+                100 * e.area_closed_box_m2 / e.area_m2, e.area_base_m2);
   std::printf("seconds    ");
   for (auto& [k, s] : r.stage_seconds) std::printf(" %s %.3f", k.c_str(), s);
   std::printf("\nwritten     %s\n", r.output.string().c_str());

@@ -52,6 +52,9 @@ struct ExtractStats {
   std::size_t components_kept = 0, components_dropped = 0, triangles_dropped = 0;
   double area_m2 = 0;
   double area_closed_unobserved_m2 = 0;  ///< surface placed against unobserved space
+  /// Surface next to a voxel holding a clamped value (VertexEvidence::inferred), away from
+  /// unobserved space and the box: assumed (the back of a part seen from one side), not measured.
+  double area_inferred_m2 = 0;
   double area_closed_box_m2 = 0;         ///< surface lying on the volume's boundary faces
   double area_base_m2 = 0;               ///< of which on the support (bottom) face
   std::size_t ambiguous_faces = 0;       ///< faces resolved by the asymptotic decider

@@ -168,7 +168,7 @@ ExtractResult finish_extraction(const ExtractPlan& plan, RawSurface&& raw, const
   // Areas summed per fixed run of triangles in parallel, then the runs' sums in order: the
   // same figures for any number of threads.
   struct Areas {
-    double total = 0, unobserved = 0, box = 0, base = 0;
+    double total = 0, unobserved = 0, inferred = 0, box = 0, base = 0;
   };
   constexpr std::size_t kRun = 16384;
   std::vector<Areas> runs((mesh.triangles.size() + kRun - 1) / kRun);
@@ -181,7 +181,11 @@ ExtractResult finish_extraction(const ExtractPlan& plan, RawSurface&& raw, const
         const double area = 0.5 * norm(cross(b - a, c - a));
         s.total += area;
         const std::uint8_t f0 = vflags[t[0]], f1 = vflags[t[1]], f2 = vflags[t[2]];
-        if ((f0 | f1 | f2) & mc::kFlagUnobserved) s.unobserved += area;
+        const std::uint8_t any = f0 | f1 | f2;
+        if (any & mc::kFlagUnobserved)
+          s.unobserved += area;
+        else if ((any & mc::kFlagUnmeasured) && !(any & mc::kFlagBoxMask))
+          s.inferred += area;
         const int box0 = (f0 & mc::kFlagBoxMask) >> mc::kFlagBoxShift;
         if (box0 != 0 && box0 == ((f1 & mc::kFlagBoxMask) >> mc::kFlagBoxShift) &&
             box0 == ((f2 & mc::kFlagBoxMask) >> mc::kFlagBoxShift)) {
@@ -195,6 +199,7 @@ ExtractResult finish_extraction(const ExtractPlan& plan, RawSurface&& raw, const
   for (const Areas& s : runs) {
     stats.area_m2 += s.total;
     stats.area_closed_unobserved_m2 += s.unobserved;
+    stats.area_inferred_m2 += s.inferred;
     stats.area_closed_box_m2 += s.box;
     stats.area_base_m2 += s.base;
   }

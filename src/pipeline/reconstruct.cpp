@@ -222,6 +222,7 @@ std::string ReconstructReport::to_json() const {
   const ExtractStats& e = extraction;
   double share_unobs = e.area_m2 > 0 ? e.area_closed_unobserved_m2 / e.area_m2 : 0;
   double share_box = e.area_m2 > 0 ? e.area_closed_box_m2 / e.area_m2 : 0;
+  double share_inferred = e.area_m2 > 0 ? e.area_inferred_m2 / e.area_m2 : 0;
   j["mesh"] = {{"vertices", vertices},
                {"triangles", triangles},
                {"area_m2", e.area_m2},
@@ -231,6 +232,8 @@ std::string ReconstructReport::to_json() const {
                {"ambiguous_faces", e.ambiguous_faces}};
   j["closure"] = {{"closed_against_unobserved_m2", e.area_closed_unobserved_m2},
                   {"closed_against_unobserved_share", share_unobs},
+                  {"inferred_m2", e.area_inferred_m2},
+                  {"inferred_share", share_inferred},
                   {"closed_against_box_m2", e.area_closed_box_m2},
                   {"closed_against_box_share", share_box},
                   {"flat_base_m2", e.area_base_m2}};

@@ -722,6 +722,7 @@ std::string ScanSession::report_json() const {
                  {"area_m2", r.extraction.area_m2},
                  {"flat_base_m2", r.extraction.area_base_m2},
                  {"closed_against_unobserved_m2", r.extraction.area_closed_unobserved_m2},
+                 {"inferred_m2", r.extraction.area_inferred_m2},
                  {"components_kept", r.extraction.components_kept},
                  {"components_dropped", r.extraction.components_dropped},
                  {"extract_s", r.extract_s},

@@ -160,6 +160,11 @@ TEST(ExtractCoverage, VertexEvidenceSaysWhatPlacedEachVertex) {
   const ExtractResult sr = extract_surface_cpu(slab, p);
   ASSERT_EQ(sr.vertex_evidence.size(), sr.mesh.positions.size());
   for (VertexEvidence e : sr.vertex_evidence) EXPECT_EQ(e, VertexEvidence::inferred);
+  EXPECT_DOUBLE_EQ(sr.stats.area_inferred_m2, sr.stats.area_m2);
+  EXPECT_EQ(sr.stats.area_closed_unobserved_m2, 0.0);
+  // The analytic sphere's observed half adds nothing inferred; its closure is unobserved.
+  EXPECT_GT(res.stats.area_closed_unobserved_m2, 0.0);
+  EXPECT_LT(res.stats.area_inferred_m2, 0.05 * res.stats.area_m2);
 }
 
 TEST(ExtractCoverage, FullyObservedBandGivesOneSolidWithoutInnerShell) {

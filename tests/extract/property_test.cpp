@@ -230,7 +230,8 @@ std::string run_case(const RandomCase& rc, bool& threw) {
   if (std::abs(res.stats.area_m2 - rep.area) > 1e-9 * rep.area) return "stats area disagrees with check_mesh";
   if (res.stats.area_closed_box_m2 > res.stats.area_m2 * (1 + 1e-12) ||
       res.stats.area_base_m2 > res.stats.area_closed_box_m2 ||
-      res.stats.area_closed_unobserved_m2 > res.stats.area_m2 * (1 + 1e-12))
+      res.stats.area_closed_unobserved_m2 + res.stats.area_inferred_m2 > res.stats.area_m2 * (1 + 1e-12) ||
+      res.stats.area_inferred_m2 < 0)
     return "inconsistent area statistics";
   if (rc.params.compute_normals) {
     if (res.mesh.normals.size() != res.mesh.positions.size()) return "missing normals";
