@@ -271,6 +271,12 @@ int main(int argc, char** argv) {
         "v 0 1 0\r\nvt 0 0\r\nvn 0 0 1\r\ng side\r\nusemtl m\r\nf -4/1/1 -3/1/1 -2/1/1 -1/1/1\r\nf 1//1 3//1 2//1\r\nl 1 2\r\n");
     put("mesh_ply", "tetra-binary.ply", encode_mesh(t, MeshFormat::ply));
     put("mesh_ply", "cube-normals-binary.ply", encode_mesh(c, MeshFormat::ply));
+    // Vertex colours, as --evidence-colors writes them (its four colours).
+    Mesh coloured = c;
+    const std::array<std::uint8_t, 3> palette[4] = {{190, 190, 190}, {235, 120, 30}, {60, 120, 220}, {240, 200, 40}};
+    for (std::size_t v = 0; v < coloured.positions.size(); ++v) coloured.colors.push_back(palette[v % 4]);
+    put("mesh_ply", "cube-evidence-colors.ply", encode_mesh(coloured, MeshFormat::ply));
+    put("mesh_obj", "cube-evidence-colors.obj", encode_mesh(coloured, MeshFormat::obj));
     put("mesh_ply", "tetra-ascii.ply",
         "ply\nformat ascii 1.0\ncomment made by hand\nelement vertex 4\nproperty float x\nproperty float y\n"
         "property float z\nproperty uchar red\nelement face 4\nproperty list uchar int vertex_indices\n"
