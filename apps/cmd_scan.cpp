@@ -223,9 +223,11 @@ void register_fn(CLI::App& app) {
     check_output_target(a->output, "-o");
     check_output_target(a->report, "--report");
     check_output_target(a->events, "--events");
-    if (a->ex.evidence_colors && !mesh_format_has_colors(mesh_format_from_path(a->output)))
-      throw Error(ErrorKind::invalid_input, a->output + ": --evidence-colors needs a .ply or .obj file name (STL "
-                                                        "and OFF store no vertex colours)");
+    {
+      ExtractParams xp;
+      a->ex.apply(xp);
+      (void)output_mesh_format(a->output, xp);  // an unknown extension, or colours STL cannot hold
+    }
     if (!(a->rate_hz > 0) || !std::isfinite(a->rate_hz)) throw Error(ErrorKind::invalid_input, "--rate must be a positive number of Hz");
     if (!(a->fps > 0) || !std::isfinite(a->fps)) throw Error(ErrorKind::invalid_input, "--fps must be a positive number");
     if (!(a->max_depth > a->min_depth) || !(a->min_depth >= 0))

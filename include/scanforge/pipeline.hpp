@@ -94,6 +94,11 @@ struct FinishReport {
   std::string device;
 };
 
+/// The format of an output mesh path (mesh_format_from_path), refused with Error(invalid_input)
+/// when it cannot hold what `extraction` asks for (vertex_evidence colours need .ply or .obj).
+/// Every command checks it before any work, so a scan is not fused only to fail at the write.
+MeshFormat output_mesh_format(const std::filesystem::path& output, const ExtractParams& extraction);
+
 /// Volume -> closed mesh -> file (atomic). Throws no_surface, io, or internal (if the final
 /// check finds a defect, nothing is written). options.release_volume, when set, is called once
 /// the extraction succeeded (not when it throws).

@@ -305,7 +305,7 @@ Mesh decode_obj(std::string_view bytes, const std::string& name, const Limits& l
   if (max_vn > normals.size())
     fail_line(name, max_vn_line, "normal index " + std::to_string(max_vn) + " is out of range (the file has " +
                                      std::to_string(normals.size()) + " normals)");
-  if (all_vertices_have_colors && colors.size() == m.positions.size()) m.colors = std::move(colors);
+  if (all_vertices_have_colors) m.colors = std::move(colors);
   // Keep normals only when they map one-to-one onto vertices ("f a//a" as our writer emits, or
   // any indexing where each vertex always gets the same normal and every vertex gets one).
   if (!normals.empty() && all_corners_have_normals && !m.triangles.empty()) {

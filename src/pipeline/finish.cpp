@@ -71,7 +71,7 @@ Mesh pipeline_detail::to_output_frame(Mesh&& volume_mesh, bool world_frame, cons
   return transformed(std::move(volume_mesh), T, 1000.0);
 }
 
-MeshFormat pipeline_detail::output_format(const std::filesystem::path& output, const ExtractParams& extraction) {
+MeshFormat output_mesh_format(const std::filesystem::path& output, const ExtractParams& extraction) {
   const MeshFormat fmt = mesh_format_from_path(output);
   if (extraction.vertex_evidence && !mesh_format_has_colors(fmt))
     throw Error(ErrorKind::invalid_input, output.string() +
@@ -91,7 +91,7 @@ Mesh pipeline_detail::colored_by_evidence(ExtractResult&& ex) {
 
 FinishReport finish_volume(const TsdfVolume& volume, const FinishOptions& opt) {
   FinishReport rep;
-  const MeshFormat fmt = pipeline_detail::output_format(opt.output, opt.extraction);
+  const MeshFormat fmt = output_mesh_format(opt.output, opt.extraction);
   auto t0 = Clock::now();
   // STL stores facet normals computed from the triangles, never vertex normals: don't compute
   // (and transform) per-vertex normals that the file would drop.
@@ -119,7 +119,7 @@ FinishReport finish_volume(const TsdfVolume& volume, const FinishOptions& opt) {
 }
 
 FinishReport remesh(const RemeshOptions& opt) {
-  (void)pipeline_detail::output_format(opt.finish.output, opt.finish.extraction);
+  (void)output_mesh_format(opt.finish.output, opt.finish.extraction);
   TsdfVolume vol = load_volume(opt.volume, opt.limits);
   FinishOptions fo = opt.finish;
   fo.release_volume = [&vol, release = opt.finish.release_volume] {

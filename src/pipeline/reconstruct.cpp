@@ -90,7 +90,7 @@ int support_face_for_up(const Vec3d& up) {
 ReconstructReport reconstruct(const ReconstructOptions& opt, const ProgressFn& progress) {
   ReconstructReport rep;
   if (opt.output.empty()) throw Error(ErrorKind::invalid_input, "no output file given (-o OUTPUT)");
-  (void)pipeline_detail::output_format(opt.output, opt.extraction);  // fail early on an unknown extension
+  (void)output_mesh_format(opt.output, opt.extraction);  // fail early: unknown extension, colours in STL
   if (!(opt.voxel_size_m > 0) || !std::isfinite(opt.voxel_size_m))
     throw Error(ErrorKind::invalid_input, "--voxel must be a positive number of metres");
   CaptureOptions co;

@@ -20,11 +20,6 @@ void write_verified_mesh(const std::filesystem::path& path, const Mesh& mesh, Me
 /// `up_in_volume`); transformed in its own arrays.
 Mesh to_output_frame(Mesh&& volume_mesh, bool world_frame, const Rigid3d& T_world_volume, const Vec3d& up_in_volume);
 
-/// The format of an output path (mesh_format_from_path), refused with Error(invalid_input)
-/// when the extraction's evidence colours (ExtractParams::vertex_evidence) cannot be stored in
-/// it: checked before any work, so a scan is not fused only to fail at the write.
-MeshFormat output_format(const std::filesystem::path& output, const ExtractParams& extraction);
-
 /// The extraction's mesh, coloured by its vertex evidence when it has any (evidence_color).
 Mesh colored_by_evidence(ExtractResult&& extracted);
 

@@ -419,7 +419,7 @@ std::filesystem::path ScanSession::finish(const std::filesystem::path& output, b
       g = evaluate_gate(s.cov, int(s.stats.frames_integrated), s.opt.gate);
     }
     if (!g.open && !force) throw Error(ErrorKind::invalid_state, "cannot finish yet: " + g.message);
-    (void)pipeline_detail::output_format(output, s.opt.extraction);  // an unknown extension fails here, still scanning
+    (void)output_mesh_format(output, s.opt.extraction);  // an unknown extension fails here, still scanning
     box = *s.box;
     ScanState st;
     st.box = box;
@@ -448,7 +448,7 @@ std::filesystem::path ScanSession::finish(const std::filesystem::path& output, b
       s.emit(ScanPhase::processing, std::move(st));
     };
     FinishReport fr;
-    const MeshFormat fmt = pipeline_detail::output_format(output, s.opt.extraction);
+    const MeshFormat fmt = output_mesh_format(output, s.opt.extraction);
     progress(0.05);
     const auto t0 = Clock::now();
     ExtractResult ex = extract_surface(volume, s.opt.extraction, s.opt.device);

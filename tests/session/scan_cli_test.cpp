@@ -323,6 +323,7 @@ TEST(ScanCli, ClearFailures) {
   // Unknown output format: refused before any work.
   int rc = run_command(cli() + " scan " + tmp.path().string() + " -o " + (tmp / "x.xyz").string(), &out);
   EXPECT_EQ(rc, 2) << out;
+  EXPECT_NE(out.find("unknown mesh format"), std::string::npos) << "the format, not the empty capture: " << out;
   // No table: nothing to stand on (or only the floor far below the object).
   SimulateOptions o;
   o.frames = 40;
