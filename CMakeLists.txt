@@ -24,13 +24,14 @@ endif()
 # ---------------------------------------------------------------------------------------
 # Dependencies: Debian packages only (scripts/setup.sh installs them).
 find_package(PNG REQUIRED)
+find_package(JPEG REQUIRED)
 find_package(OpenEXR CONFIG REQUIRED)
 find_package(nlohmann_json CONFIG REQUIRED)
 find_package(CLI11 CONFIG REQUIRED)
 find_package(fmt CONFIG REQUIRED)
 find_package(TBB CONFIG REQUIRED)
 find_package(Threads REQUIRED)
-set(SCANFORGE_PRIVATE_DEPS PNG::PNG OpenEXR::OpenEXR nlohmann_json::nlohmann_json fmt::fmt TBB::tbb)
+set(SCANFORGE_PRIVATE_DEPS PNG::PNG JPEG::JPEG OpenEXR::OpenEXR nlohmann_json::nlohmann_json fmt::fmt TBB::tbb)
 
 # ---------------------------------------------------------------------------------------
 # CUDA backend (optional, detected)
@@ -82,7 +83,8 @@ scanforge_module(extract DEPS sf_volume sf_mesh)
 scanforge_module(integrate DEPS sf_volume)
 scanforge_module(sim DEPS sf_mesh sf_image sf_io)
 scanforge_module(backend DIRS backend/cpu DEPS sf_integrate sf_extract sf_capture)
-scanforge_module(pipeline DEPS sf_backend sf_capture sf_sim sf_refine)
+scanforge_module(color DEPS sf_capture sf_image sf_mesh)
+scanforge_module(pipeline DEPS sf_backend sf_capture sf_color sf_sim sf_refine)
 # The per-voxel math is shared with the CUDA backend: no contraction into FMA, so that both
 # round identically whatever -march a user builds with.
 foreach(t sf_integrate sf_extract)
@@ -113,7 +115,7 @@ if(SCANFORGE_HAVE_CUDA)
 endif()
 
 add_library(scanforge_lib INTERFACE)
-target_link_libraries(scanforge_lib INTERFACE sf_compare sf_refine sf_session sf_pipeline sf_backend sf_sim sf_integrate
+target_link_libraries(scanforge_lib INTERFACE sf_compare sf_refine sf_session sf_pipeline sf_color sf_backend sf_sim sf_integrate
   sf_extract sf_volume sf_capture sf_mesh sf_image sf_io)
 
 # ---------------------------------------------------------------------------------------

@@ -106,6 +106,14 @@ void print_summary(const ReconstructReport& r) {
                 "assumed, not measured), %.1f%% against the box (flat base %.4g m2)\n",
                 100 * e.area_closed_unobserved_m2 / e.area_m2, 100 * e.area_inferred_m2 / e.area_m2,
                 100 * e.area_closed_box_m2 / e.area_m2, e.area_base_m2);
+  if (r.color)
+    std::printf("colour      %.1f%% of the vertices from %zu of %zu colour images, %.1f%% from their neighbours%s\n",
+                r.color->vertices ? 100.0 * double(r.color->vertices_seen) / double(r.color->vertices) : 0.0,
+                r.color->frames_used, r.color->frames_with_color,
+                r.color->vertices ? 100.0 * double(r.color->vertices_filled) / double(r.color->vertices) : 0.0,
+                r.color->vertices_default ? (", " + std::to_string(r.color->vertices_default) +
+                                             " in parts no image sees left grey").c_str()
+                                          : "");
   std::printf("seconds    ");
   for (auto& [k, s] : r.stage_seconds) std::printf(" %s %.3f", k.c_str(), s);
   std::printf("\nwritten     %s\n", r.output.string().c_str());

@@ -18,7 +18,7 @@ struct Args {
   std::string input, output, box, report, save_volume, weights, max_memory;
   double voxel = 0.002, trunc = 0, max_depth = 5.0, min_depth = 0.1;
   IntegrationParams integ;  // defaults of the integration levers below
-  bool world_frame = false, quiet = false;
+  bool world_frame = false, quiet = false, color = false;
   FrameRefineOptions refine;
   CLI::Option* reject_flag = nullptr;
   ExtractCliOptions ex;
@@ -78,6 +78,9 @@ void register_fn(CLI::App& app) {
                   "Drop pixels within N px of a depth discontinuity (flying pixels; 0 = keep)")
       ->capture_default_str();
   sub->add_flag("--world-frame", a->world_frame, "Write metres in the capture's world frame (no printer frame)");
+  sub->add_flag("--color,--colour", a->color,
+                "Colour the vertices from the capture's colour images (JPEG or PNG beside the depth maps; "
+                "a .ply or .obj output)");
   sub->add_flag("-q,--quiet", a->quiet, "No progress output");
   a->ex.add_to(sub);
   a->limits.add_to(sub, true, false);
@@ -120,6 +123,7 @@ void register_fn(CLI::App& app) {
     o.device = parse_device(a->ex.device);
     set_cpu_threads(a->ex.threads);
     o.world_frame = a->world_frame;
+    o.color = a->color;
     if (a->refine.drop_edges_px < 0 || a->refine.drop_edges_px > 16)
       throw Error(ErrorKind::invalid_input, "--drop-edges must be 0-16 pixels");
     if (!(a->refine.outlier_sigmas > 0)) throw Error(ErrorKind::invalid_input, "--outlier-sigmas must be positive");

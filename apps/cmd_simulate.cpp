@@ -21,6 +21,7 @@ struct Args {
   std::vector<std::string> noise_params;
   double duration_s = 0;
   bool no_table = false, quiet = false;
+  std::string color_size;
   LimitCliOptions limits;
 };
 
@@ -56,6 +57,10 @@ void register_fn(CLI::App& app) {
                   "How far round the object each turn goes, degrees (below 360: a one-sided scan, e.g. an "
                   "object against a wall; several turns sweep back and forth)")
       ->capture_default_str();
+  sub->add_flag("--color,--colour", a->o.color,
+                "Also write a colour image per frame (rgb/NNNNNN.png): surfaces painted with a known colour "
+                "gradient across the object's box (red along x, green along y, blue along z)");
+  sub->add_option("--color-size", a->color_size, "Colour image size WxH (default twice the depth size)");
   sub->add_flag("--no-table", a->no_table, "No table under the object");
   sub->add_flag("-q,--quiet", a->quiet, "No summary");
   a->limits.add_to(sub, false, true);
@@ -84,6 +89,15 @@ void register_fn(CLI::App& app) {
       if (!(a->duration_s >= 0.1) || !(a->duration_s <= 10000))
         throw Error(ErrorKind::invalid_input, "--duration must be 0.1-10000 seconds");
       a->o.frames = int(std::lround(a->duration_s * 10));
+    }
+    if (!a->color_size.empty()) {
+      int w = 0, h = 0;
+      char tail = 0;
+      if (std::sscanf(a->color_size.c_str(), "%dx%d%c", &w, &h, &tail) != 2)
+        throw Error(ErrorKind::invalid_input, "--color-size '" + a->color_size + "': give WIDTHxHEIGHT, e.g. 512x384");
+      a->o.color_width = w;
+      a->o.color_height = h;
+      a->o.color = true;
     }
     Limits limits = default_limits();
     a->limits.apply(limits);

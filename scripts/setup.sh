@@ -13,7 +13,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-BUILD_PKGS=(cmake ninja-build g++ pkg-config libpng-dev libopenexr-dev nlohmann-json3-dev libcli11-dev
+BUILD_PKGS=(cmake ninja-build g++ pkg-config libpng-dev libjpeg62-turbo-dev libopenexr-dev nlohmann-json3-dev libcli11-dev
             libfmt-dev libtbb-dev libgtest-dev)
 CHECKER_PKGS=(admesh prusa-slicer meshlab xvfb xauth f3d)
 SANITIZER_PKGS=(clang libclang-rt-dev libasan8 libubsan1 libtsan2 util-linux)

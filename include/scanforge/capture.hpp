@@ -1,19 +1,22 @@
 #pragma once
 /// \file capture.hpp
 /// Capture readers: a folder exported by a capture app, read frame by frame.
-/// Supported layouts (auto-detected from the folder's contents):
+/// Supported layouts (auto-detected from the folder's contents); the colour images each one
+/// keeps (optional) are given in brackets:
 ///   "stray"     Stray Scanner (depth/*.png mm, confidence/*.png, odometry.csv, camera_matrix.csv)
-///   "record3d"  Record3D EXR+JPG export (depth/N.exr metres, metadata.json)
+///               [rgb/NNNNNN.jpg|png or color/..., frames extracted from the app's rgb.mp4]
+///   "record3d"  Record3D EXR+JPG export (depth/N.exr metres, metadata.json) [rgb/N.jpg]
 ///   "7scenes"   7-Scenes / 3DMatch frame folders (frame-NNNNNN.depth.png, .pose.txt,
 ///               camera-intrinsics.txt), frames directly in the folder or in seq-*/ subfolders
+///               [frame-NNNNNN.color.jpg|png]
 ///   "redwood"   Redwood / Open3D RGB-D folders (depth/*.png mm, trajectory.log, optional
-///               camera JSON with "intrinsic_matrix"; PrimeSense defaults otherwise)
+///               camera JSON with "intrinsic_matrix"; PrimeSense defaults otherwise) [color/]
 ///   "polycam"   Polycam raw data (keyframes/depth/*.png mm, keyframes/confidence/*.png 0/127/255,
-///               keyframes/cameras/*.json, keyframes/corrected_cameras/ preferred)
+///               keyframes/cameras/*.json, keyframes/corrected_cameras/ preferred) [keyframes/images/]
 ///   "scanner3d" 3D Scanner App "All Data" export (depth_NNNNN.png mm, conf_NNNNN.png,
-///               frame_NNNNN.json with intrinsics at the frame_NNNNN.jpg size)
+///               frame_NNNNN.json with intrinsics at the frame_NNNNN.jpg size) [frame_NNNNN.jpg]
 ///   "arkitscenes" ARKitScenes (lowres_depth/*.png mm, confidence/, .pincam intrinsics,
-///               lowres_wide.traj world-to-camera poses, matched by timestamp)
+///               lowres_wide.traj world-to-camera poses, matched by timestamp) [lowres_wide/]
 /// All poses are returned camera-to-world with CV camera axes. Frames whose pose cannot be
 /// used are skipped and counted by reason; they are never returned by next().
 #include <filesystem>
@@ -48,6 +51,12 @@ struct CaptureInfo {
   /// (ARKit worlds: +Y). Empty when unknown.
   std::optional<Vec3d> world_up;
   std::map<SkipReason, std::size_t> skipped;  ///< frames skipped, by reason
+  /// Usable frames with a colour image (Frame::color_path). Colour is optional: Record3D
+  /// exports keep every 5th JPG, Stray Scanner stores a video (see color_note).
+  std::size_t frames_with_color = 0;
+  /// Why a capture that has colour in some form gives none to ScanForge, with what to do
+  /// about it (Stray's rgb.mp4: extract it to rgb/ with ffmpeg). Empty otherwise.
+  std::string color_note;
 };
 
 struct CaptureOptions {

@@ -2,6 +2,7 @@
 /// \file frame.hpp
 /// One depth observation: plain data, units in the names.
 #include <cstdint>
+#include <filesystem>
 #include <limits>
 #include <string>
 #include <vector>
@@ -29,6 +30,10 @@ struct Frame {
   std::vector<std::uint8_t> confidence;  ///< empty (= all high) or width*height values 0/1/2
   CameraIntrinsics K;              ///< at depth resolution
   Rigid3d T_world_camera;          ///< camera-to-world, CV camera axes (x right, y down, z fwd)
+  /// The frame's colour image (JPEG or PNG) when the capture has one, else empty. It is taken
+  /// by the same camera at the same instant: its intrinsics are K scaled by its size over the
+  /// depth size (scanforge/color.hpp reads it; the depth path never does).
+  std::filesystem::path color_path;
 };
 
 }  // namespace scanforge

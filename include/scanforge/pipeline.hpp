@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "scanforge/capture.hpp"
+#include "scanforge/color.hpp"
 #include "scanforge/device.hpp"
 #include "scanforge/extract.hpp"
 #include "scanforge/integrate.hpp"
@@ -35,6 +36,10 @@ struct ReconstructOptions {
   /// volume spans the whole capture (room scans), where the second pass's ray marching costs
   /// minutes while the heavy depth tail matters far less at centimetre voxels.
   std::optional<bool> reject_outliers;
+  /// Colour the mesh's vertices from the capture's colour images (scanforge/color.hpp): needs a
+  /// .ply or .obj output and a capture with colour images, both checked before any work.
+  bool color = false;
+  ColorOptions color_options;               ///< surface_tolerance_m 0 = max(3 voxels, 6 mm)
   Limits limits = default_limits();
 };
 
@@ -53,6 +58,7 @@ struct ReconstructReport {
   std::filesystem::path output;
   std::map<std::string, double> refinement;           ///< figures of the refine step, when on
   bool outlier_rejection = false;                     ///< whether the second, rejecting pass ran
+  std::optional<ColorStats> color;                    ///< when the mesh was coloured
   std::string to_json() const;
 };
 
@@ -85,19 +91,25 @@ struct FinishOptions {
   /// can free it there. The finish then never holds the volume and the written mesh's check at
   /// the same time: its peak memory is the larger of the two, not their sum.
   std::function<void()> release_volume;
+  /// When set, gives the extracted mesh its vertex colours (Mesh::colors; positions in volume
+  /// coordinates, T_world_volume maps them into the world) before it is transformed, checked
+  /// and written: the output must then be .ply or .obj. Runs after release_volume.
+  std::function<void(Mesh& mesh_volume, const Rigid3d& T_world_volume)> color;
 };
 
 struct FinishReport {
   ExtractStats extraction;
   std::size_t vertices = 0, triangles = 0;
-  double extract_s = 0, write_s = 0;
+  double extract_s = 0, color_s = 0, write_s = 0;
   std::string device;
 };
 
 /// The format of an output mesh path (mesh_format_from_path), refused with Error(invalid_input)
-/// when it cannot hold what `extraction` asks for (vertex_evidence colours need .ply or .obj).
+/// when it cannot hold what is asked for: vertex colours (extraction.vertex_evidence, or
+/// `colors` from the images) need .ply or .obj, and the two kinds of colour exclude each other.
 /// Every command checks it before any work, so a scan is not fused only to fail at the write.
-MeshFormat output_mesh_format(const std::filesystem::path& output, const ExtractParams& extraction);
+MeshFormat output_mesh_format(const std::filesystem::path& output, const ExtractParams& extraction,
+                              bool colors = false);
 
 /// Volume -> closed mesh -> file (atomic). Throws no_surface, io, or internal (if the final
 /// check finds a defect, nothing is written). options.release_volume, when set, is called once

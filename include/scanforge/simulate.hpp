@@ -2,6 +2,7 @@
 /// \file simulate.hpp
 /// Simulated LiDAR scans with known answers: renders an ARKit-like orbit around a mesh
 /// (standing on a table unless disabled) into a Stray Scanner folder.
+#include <array>
 #include <cstdint>
 #include <filesystem>
 #include <string>
@@ -44,7 +45,18 @@ struct SimulateOptions {
   /// Overrides of single parameters of the measured model by name (see
   /// measured_noise_parameter_names()), e.g. {"tail_scale", 1} for ablations.
   std::vector<std::pair<std::string, double>> noise_overrides;
+  /// Also write a colour image per frame (rgb/NNNNNN.png, the layout Stray frames extracted
+  /// from rgb.mp4 take), rendered at color_width x color_height (0 = twice the depth size) by
+  /// the same camera. The colour of a surface point p is a known function of p: simulated_color.
+  bool color = false;
+  int color_width = 0, color_height = 0;
 };
+
+/// The colour simulate_capture paints a world point with: red, green and blue rise linearly
+/// from 0 to 255 across the placed object's box (object_box_world) along x, y and z, clamped
+/// outside it (so the table takes the colours of the box's edges). A known answer for
+/// reconstruct --color.
+std::array<double, 3> simulated_color(const Vec3d& p_world, const Box3d& object_box_world);
 
 /// Names accepted in SimulateOptions::noise_overrides (`simulate --noise-param NAME=VALUE`).
 std::vector<std::string> measured_noise_parameter_names();

@@ -30,6 +30,63 @@ namespace {
 
 std::string size_text(int w, int h) { return std::to_string(w) + "x" + std::to_string(h); }
 
+bool is_file(const fs::path& p) {
+  std::error_code ec;
+  return fs::is_regular_file(p, ec);
+}
+
+/// The colour image beside a depth map: the first of `stem` + .jpg / .jpeg / .png in `dir`.
+fs::path colour_file(const fs::path& dir, const std::string& stem) {
+  for (const char* ext : {".jpg", ".jpeg", ".png", ".JPG"})
+    if (fs::path p = dir / (stem + ext); is_file(p)) return p;
+  return {};
+}
+
+/// Where each layout keeps a frame's colour image, if it kept one.
+fs::path colour_for(const CaptureData& d, const ListedFrame& f) {
+  const std::string& layout = d.info.layout;
+  const fs::path& depth = f.depth_path;
+  const std::string stem = depth.stem().string();
+  const fs::path dir = depth.parent_path();
+  if (layout == "stray") {
+    if (fs::path p = colour_file(d.info.root / "rgb", stem); !p.empty()) return p;
+    return colour_file(d.info.root / "color", stem);
+  }
+  if (layout == "record3d") return colour_file(d.info.root / "rgb", stem);
+  if (layout == "7scenes") {
+    const std::string name = depth.filename().string();
+    const std::string suffix = ".depth.png";
+    if (name.size() <= suffix.size()) return {};
+    return colour_file(dir, name.substr(0, name.size() - suffix.size()) + ".color");
+  }
+  if (layout == "redwood") {
+    if (fs::path p = colour_file(dir.parent_path() / "color", stem); !p.empty()) return p;
+    return colour_file(dir.parent_path() / "rgb", stem);
+  }
+  if (layout == "polycam") return colour_file(dir.parent_path() / "images", stem);
+  if (layout == "scanner3d") {
+    const std::string prefix = "depth_";
+    return stem.rfind(prefix, 0) == 0 ? colour_file(dir, "frame_" + stem.substr(prefix.size())) : fs::path{};
+  }
+  if (layout == "arkitscenes") return colour_file(dir.parent_path() / "lowres_wide", stem);
+  return {};
+}
+
+void attach_colour(CaptureData& d) {
+  d.info.frames_with_color = 0;
+  for (ListedFrame& f : d.frames) {
+    if (f.skip) continue;
+    f.color_path = colour_for(d, f);
+    if (!f.color_path.empty()) ++d.info.frames_with_color;
+  }
+  d.info.color_note.clear();
+  if (d.info.frames_with_color == 0 && d.info.layout == "stray" && is_file(d.info.root / "rgb.mp4"))
+    d.info.color_note = (d.info.root / "rgb.mp4").string() +
+                        " is a video; ScanForge reads colour from still images: extract its frames beside the "
+                        "depth maps with `mkdir rgb && ffmpeg -i rgb.mp4 -start_number 0 -q:v 2 rgb/%06d.jpg` "
+                        "in the capture folder";
+}
+
 void finalize(CaptureData& d, const Limits& limits) {
   mark_tracking_not_started(d.frames);
   CaptureInfo& info = d.info;
@@ -84,6 +141,7 @@ void finalize(CaptureData& d, const Limits& limits) {
                     size_text(info.depth_width, info.depth_height) + ", but the intrinsics refer to a " +
                     size_text(int(d.source_width), int(d.source_height)) + " image (" + d.source_size_path.string() +
                     ") of another aspect ratio: they cannot be rescaled to the depth map");
+  attach_colour(d);
   for (ListedFrame& f : d.frames) {
     f.K.fx *= sx;
     f.K.cx *= sx;
@@ -179,6 +237,7 @@ class FolderSource final : public CaptureSource {
     out.height = H;
     out.K = f.K;
     out.T_world_camera = f.T_world_camera;
+    out.color_path = f.color_path;
     return true;
   }
 

@@ -30,6 +30,7 @@ struct ListedFrame {
   std::string name;                  ///< Frame::name
   fs::path depth_path;
   fs::path confidence_path;          ///< empty: no confidence for this frame
+  fs::path color_path;               ///< empty: no colour image (set by finalize's attach_colour)
   double timestamp_s = std::numeric_limits<double>::quiet_NaN();
   /// Intrinsics as stored by the source, at CaptureData::source_width x source_height;
   /// rescaled to the depth resolution by finalize().

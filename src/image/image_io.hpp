@@ -1,7 +1,9 @@
 #pragma once
-// Image decoding/encoding for capture files: PNG (libpng) and OpenEXR depth.
+// Image decoding/encoding for capture files: PNG (libpng), JPEG colour (libjpeg-turbo) and
+// OpenEXR depth.
 // Every reader checks the header against Limits before allocating and throws
 // scanforge::Error(invalid_input) with a message that names the file.
+#include <array>
 #include <cstdint>
 #include <filesystem>
 #include <span>
@@ -20,6 +22,7 @@ struct Image {
 using ImageU8 = Image<std::uint8_t>;
 using ImageU16 = Image<std::uint16_t>;
 using ImageF32 = Image<float>;
+using ImageRgb8 = Image<std::array<std::uint8_t, 3>>;
 
 /// Single-channel PNG of bit depth 16 (depth maps in millimetres). 8-bit grayscale PNGs are
 /// rejected. `name` is used in messages.
@@ -33,6 +36,22 @@ ImageU8 read_png_u8(const std::filesystem::path& path, const Limits& limits);
 
 std::string encode_png_u16(const ImageU16& image);
 std::string encode_png_u8(const ImageU8& image);
+std::string encode_png_rgb8(const ImageRgb8& image);
+
+/// A colour PNG of any colour type and bit depth (grey, palette, RGB, with or without alpha),
+/// returned as 8-bit RGB (alpha dropped, 16-bit samples reduced).
+ImageRgb8 decode_png_rgb8(std::span<const std::uint8_t> bytes, const std::string& name, const Limits& limits);
+/// A baseline or progressive JPEG (grey, YCbCr, RGB), as 8-bit RGB. With min_width > 0 the
+/// decoder scales the image down by the largest factor of 1/2, 1/4 or 1/8 that keeps it at
+/// least min_width pixels wide (libjpeg's DCT scaling: far cheaper than decoding in full);
+/// `scale` then gives the factor (decoded width / stored width), else it is 1. CMYK JPEGs are
+/// refused.
+ImageRgb8 decode_jpeg_rgb8(std::span<const std::uint8_t> bytes, const std::string& name, const Limits& limits,
+                           int min_width = 0, double* scale = nullptr);
+/// A colour image file, JPEG or PNG by its signature (not its extension), as decode_jpeg_rgb8 /
+/// decode_png_rgb8. `scale` (optional) is the decoded width over the stored width.
+ImageRgb8 read_color_image(const std::filesystem::path& path, const Limits& limits, int min_width = 0,
+                           double* scale = nullptr);
 
 /// OpenEXR depth: channel "R" (else "Y", else the only channel), half or float, in metres.
 ImageF32 read_exr_depth(const std::filesystem::path& path, const Limits& limits);

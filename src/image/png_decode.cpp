@@ -1,4 +1,4 @@
-// PNG decoding for depth (16-bit) and confidence (8-bit) maps.
+// PNG decoding for depth (16-bit) and confidence (8-bit) maps, and colour images (any type, to 8-bit RGB).
 //
 // Capture files come from phones and datasets we do not control, so the decoder is strict:
 // it reads from memory (the caller bounded the file size), checks the header against Limits
@@ -30,7 +30,7 @@ namespace {
 /// wrong path (a video, a disk image) is refused before it is read into memory.
 constexpr std::size_t kMaxImageFileBytes = std::size_t(256) << 20;
 
-enum class PngWant { gray16, gray8 };
+enum class PngWant { gray16, gray8, rgb8 };
 
 struct PngContext {
   const std::uint8_t* data = nullptr;
@@ -150,11 +150,23 @@ void decode_raw(PngContext* c) {
     return;
   }
 
-  if (bit_depth == 16 && std::endian::native == std::endian::little) png_set_swap(png);
+  // Rows as stored, before any transform widens them (for the size check below).
+  const std::size_t stored_rowbytes = png_get_rowbytes(png, info);
+  if (c->want == PngWant::rgb8) {
+    // Any colour type to 8-bit RGB: palettes and low-depth grey expanded, 16-bit samples
+    // reduced, grey replicated, alpha dropped.
+    if (color_type == PNG_COLOR_TYPE_PALETTE) png_set_palette_to_rgb(png);
+    if (color_type == PNG_COLOR_TYPE_GRAY && bit_depth < 8) png_set_expand_gray_1_2_4_to_8(png);
+    if (bit_depth == 16) png_set_strip_16(png);
+    if (color_type == PNG_COLOR_TYPE_GRAY || color_type == PNG_COLOR_TYPE_GRAY_ALPHA) png_set_gray_to_rgb(png);
+    if (color_type & PNG_COLOR_MASK_ALPHA) png_set_strip_alpha(png);
+  } else if (bit_depth == 16 && std::endian::native == std::endian::little) {
+    png_set_swap(png);
+  }
   png_set_interlace_handling(png);
   png_read_update_info(png, info);
   const std::size_t rowbytes = png_get_rowbytes(png, info);
-  const std::size_t expect_rowbytes = std::size_t(w) * (bit_depth / 8);
+  const std::size_t expect_rowbytes = std::size_t(w) * (c->want == PngWant::rgb8 ? 3 : bit_depth / 8);
   if (rowbytes != expect_rowbytes) {
     png_destroy_read_struct(&png, &info, nullptr);
     fail(c, ErrorKind::internal, "unexpected PNG row size " + std::to_string(rowbytes));
@@ -163,7 +175,9 @@ void decode_raw(PngContext* c) {
   // The pixel buffer is sized from the header, so the header must be one the file can back:
   // deflate expands at most 1032:1 and every row carries a filter byte, so a file too small to
   // hold its own rows is refused before the buffer exists (a tiny file cannot cost gigabytes).
-  if ((std::uint64_t(rowbytes) + 1) * h > std::uint64_t(c->size) * 1032 + 65536) {
+  // Transforms widen a stored row at most 24-fold (1-bit palette to RGB).
+  if ((std::uint64_t(stored_rowbytes) + 1) * h > std::uint64_t(c->size) * 1032 + 65536 ||
+      std::uint64_t(rowbytes) * h > (std::uint64_t(stored_rowbytes) + 1) * h * 24) {
     png_destroy_read_struct(&png, &info, nullptr);
     fail(c, ErrorKind::invalid_input,
          "corrupt or truncated PNG (the header claims " + std::to_string(w) + "x" + std::to_string(h) +
@@ -223,6 +237,17 @@ ImageU8 decode_png_u8(std::span<const std::uint8_t> bytes, const std::string& na
   out.width = int(c.width);
   out.height = int(c.height);
   out.pixels = std::move(c.bytes);
+  return out;
+}
+
+ImageRgb8 decode_png_rgb8(std::span<const std::uint8_t> bytes, const std::string& name, const Limits& limits) {
+  PngContext c;
+  decode_into(bytes, name, limits, PngWant::rgb8, c);
+  ImageRgb8 out;
+  out.width = int(c.width);
+  out.height = int(c.height);
+  out.pixels.resize(std::size_t(c.width) * c.height);
+  std::memcpy(out.pixels.data(), c.bytes.data(), out.pixels.size() * 3);
   return out;
 }
 

@@ -55,7 +55,8 @@ extern "C" void sf_png_warning(png_structp, png_const_charp) {}
 
 // Encodes `rows` (height rows of `row_bytes` bytes, already in PNG sample byte order).
 // Returns false and fills ctx.message on a libpng error.
-bool encode_gray(WriteContext& ctx, png_bytep* rows, int width, int height, int bit_depth) {
+bool encode_rows(WriteContext& ctx, png_bytep* rows, int width, int height, int bit_depth,
+                 int color_type = PNG_COLOR_TYPE_GRAY) {
   png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, &ctx, sf_png_error, sf_png_warning);
   if (!png) {
     std::strncpy(ctx.message, "cannot create the PNG writer", sizeof(ctx.message) - 1);
@@ -72,7 +73,7 @@ bool encode_gray(WriteContext& ctx, png_bytep* rows, int width, int height, int 
     return false;
   }
   png_set_write_fn(png, &ctx, sf_png_write, sf_png_flush);
-  png_set_IHDR(png, info, png_uint_32(width), png_uint_32(height), bit_depth, PNG_COLOR_TYPE_GRAY,
+  png_set_IHDR(png, info, png_uint_32(width), png_uint_32(height), bit_depth, color_type,
                PNG_INTERLACE_NONE, PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
   png_set_compression_level(png, 6);
   png_write_info(png, info);
@@ -119,7 +120,7 @@ std::string encode_png_u16(const ImageU16& image) {
   out.reserve(w * h);
   WriteContext ctx;
   ctx.out = &out;
-  bool ok = encode_gray(ctx, rows.data(), image.width, image.height, 16);
+  bool ok = encode_rows(ctx, rows.data(), image.width, image.height, 16);
   return finish(ctx, ok, out, "encode_png_u16");
 }
 
@@ -133,8 +134,23 @@ std::string encode_png_u8(const ImageU8& image) {
   out.reserve(w * h / 2);
   WriteContext ctx;
   ctx.out = &out;
-  bool ok = encode_gray(ctx, rows.data(), image.width, image.height, 8);
+  bool ok = encode_rows(ctx, rows.data(), image.width, image.height, 8);
   return finish(ctx, ok, out, "encode_png_u8");
+}
+
+std::string encode_png_rgb8(const ImageRgb8& image) {
+  check_image(image, "encode_png_rgb8");
+  const std::size_t w = std::size_t(image.width), h = std::size_t(image.height);
+  std::vector<png_byte> bytes(w * h * 3);
+  std::memcpy(bytes.data(), image.pixels.data(), bytes.size());
+  std::vector<png_bytep> rows(h);
+  for (std::size_t y = 0; y < h; ++y) rows[y] = bytes.data() + y * w * 3;
+  std::string out;
+  out.reserve(w * h);
+  WriteContext ctx;
+  ctx.out = &out;
+  bool ok = encode_rows(ctx, rows.data(), image.width, image.height, 8, PNG_COLOR_TYPE_RGB);
+  return finish(ctx, ok, out, "encode_png_rgb8");
 }
 
 }  // namespace scanforge::image

@@ -71,12 +71,15 @@ Mesh pipeline_detail::to_output_frame(Mesh&& volume_mesh, bool world_frame, cons
   return transformed(std::move(volume_mesh), T, 1000.0);
 }
 
-MeshFormat output_mesh_format(const std::filesystem::path& output, const ExtractParams& extraction) {
+MeshFormat output_mesh_format(const std::filesystem::path& output, const ExtractParams& extraction, bool colors) {
   const MeshFormat fmt = mesh_format_from_path(output);
-  if (extraction.vertex_evidence && !mesh_format_has_colors(fmt))
-    throw Error(ErrorKind::invalid_input, output.string() +
-                                              ": evidence colours need a .ply or .obj file name (STL and OFF store "
-                                              "no vertex colours)");
+  if (extraction.vertex_evidence && colors)
+    throw Error(ErrorKind::invalid_input,
+                output.string() + ": --evidence-colors and --color both colour the vertices: choose one");
+  if ((extraction.vertex_evidence || colors) && !mesh_format_has_colors(fmt))
+    throw Error(ErrorKind::invalid_input, output.string() + ": " +
+                                              (colors ? "vertex colours" : "evidence colours") +
+                                              " need a .ply or .obj file name (STL and OFF store no vertex colours)");
   return fmt;
 }
 
@@ -91,7 +94,7 @@ Mesh pipeline_detail::colored_by_evidence(ExtractResult&& ex) {
 
 FinishReport finish_volume(const TsdfVolume& volume, const FinishOptions& opt) {
   FinishReport rep;
-  const MeshFormat fmt = output_mesh_format(opt.output, opt.extraction);
+  const MeshFormat fmt = output_mesh_format(opt.output, opt.extraction, bool(opt.color));
   auto t0 = Clock::now();
   // STL stores facet normals computed from the triangles, never vertex normals: don't compute
   // (and transform) per-vertex normals that the file would drop.
@@ -104,10 +107,15 @@ FinishReport finish_volume(const TsdfVolume& volume, const FinishOptions& opt) {
 
   if (opt.release_volume) opt.release_volume();  // `volume` is not read after this
 
+  Mesh mesh = pipeline_detail::colored_by_evidence(std::move(ex));
+  if (opt.color) {
+    auto tc = Clock::now();
+    opt.color(mesh, opt.T_world_volume);
+    rep.color_s = seconds_since(tc);
+  }
   auto t1 = Clock::now();
   const Mesh out =
-      pipeline_detail::to_output_frame(pipeline_detail::colored_by_evidence(std::move(ex)), opt.world_frame,
-                                       opt.T_world_volume, opt.up_in_volume);
+      pipeline_detail::to_output_frame(std::move(mesh), opt.world_frame, opt.T_world_volume, opt.up_in_volume);
   if (opt.verify)
     pipeline_detail::write_verified_mesh(opt.output, out, fmt);
   else
@@ -119,7 +127,7 @@ FinishReport finish_volume(const TsdfVolume& volume, const FinishOptions& opt) {
 }
 
 FinishReport remesh(const RemeshOptions& opt) {
-  (void)output_mesh_format(opt.finish.output, opt.finish.extraction);
+  (void)output_mesh_format(opt.finish.output, opt.finish.extraction, bool(opt.finish.color));
   TsdfVolume vol = load_volume(opt.volume, opt.limits);
   FinishOptions fo = opt.finish;
   fo.release_volume = [&vol, release = opt.finish.release_volume] {

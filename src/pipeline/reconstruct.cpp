@@ -90,7 +90,8 @@ int support_face_for_up(const Vec3d& up) {
 ReconstructReport reconstruct(const ReconstructOptions& opt, const ProgressFn& progress) {
   ReconstructReport rep;
   if (opt.output.empty()) throw Error(ErrorKind::invalid_input, "no output file given (-o OUTPUT)");
-  (void)output_mesh_format(opt.output, opt.extraction);  // fail early: unknown extension, colours in STL
+  // Fail early: an unknown extension, colours in STL, colour asked of a capture without any.
+  (void)output_mesh_format(opt.output, opt.extraction, opt.color);
   if (!(opt.voxel_size_m > 0) || !std::isfinite(opt.voxel_size_m))
     throw Error(ErrorKind::invalid_input, "--voxel must be a positive number of metres");
   CaptureOptions co;
@@ -98,6 +99,8 @@ ReconstructReport reconstruct(const ReconstructOptions& opt, const ProgressFn& p
   auto t0 = Clock::now();
   auto src = open_capture(opt.input, co);
   rep.capture = src->info();
+  if (opt.color && rep.capture.frames_with_color == 0)
+    throw Error(ErrorKind::invalid_input, "--color: " + no_color_images_message(rep.capture));
   for (auto& [reason, count] : rep.capture.skipped) rep.frames_skipped[to_string(reason)] += count;
 
   IntegrationParams ip = opt.integration;
@@ -190,6 +193,12 @@ ReconstructReport reconstruct(const ReconstructOptions& opt, const ProgressFn& p
   // The integrator (and with it the volume, on the host or the GPU) is freed once the mesh is
   // extracted, before the mesh is transformed, checked and written.
   fo.release_volume = [&integrator] { integrator.reset(); };
+  if (opt.color) {
+    ColorOptions co = opt.color_options;
+    if (!(co.surface_tolerance_m > 0)) co.surface_tolerance_m = std::max(3 * opt.voxel_size_m, 0.006);
+    if (progress) co.progress = [&progress](double x) { progress("color", x); };
+    fo.color = [&src, &rep, co](Mesh& m, const Rigid3d& T) { rep.color = color_mesh_from_capture(m, T, *src, co); };
+  }
   if (progress) progress("extract", 0.0);
   FinishReport fr = finish_volume(vol, fo);
   if (progress) progress("write", 1.0);
@@ -198,6 +207,7 @@ ReconstructReport reconstruct(const ReconstructOptions& opt, const ProgressFn& p
   rep.vertices = fr.vertices;
   rep.triangles = fr.triangles;
   rep.stage_seconds["extract"] = fr.extract_s;
+  if (opt.color) rep.stage_seconds["color"] = fr.color_s;
   rep.stage_seconds["write"] = fr.write_s;
   rep.output = opt.output;
   return rep;
@@ -237,6 +247,13 @@ std::string ReconstructReport::to_json() const {
                   {"closed_against_box_m2", e.area_closed_box_m2},
                   {"closed_against_box_share", share_box},
                   {"flat_base_m2", e.area_base_m2}};
+  if (color)
+    j["color"] = {{"frames_with_color", color->frames_with_color},
+                  {"frames_used", color->frames_used},
+                  {"vertices_seen", color->vertices_seen},
+                  {"vertices_filled", color->vertices_filled},
+                  {"vertices_default", color->vertices_default},
+                  {"seen_share", color->vertices ? double(color->vertices_seen) / double(color->vertices) : 0.0}};
   j["outlier_rejection"] = outlier_rejection;
   if (!refinement.empty()) j["refinement"] = refinement;
   j["stage_seconds"] = stage_seconds;

@@ -73,6 +73,13 @@ void validate(const SimulateOptions& o) {
       bad_option(fmt::format("viewing angle (pitch) {} degrees is outside 0-80 (degrees below horizontal)", p));
   if (!std::isfinite(o.speed_wobble) || o.speed_wobble < 0 || o.speed_wobble > 0.9)
     bad_option(fmt::format("speed wobble {} is outside 0-0.9", o.speed_wobble));
+  if (o.color_width || o.color_height) {
+    if (o.color_width < 8 || o.color_width > 8192 || o.color_height < 8 || o.color_height > 8192)
+      bad_option(fmt::format("colour image size {}x{} px is outside 8-8192 px a side", o.color_width, o.color_height));
+    if (std::abs(double(o.color_width) / o.width / (double(o.color_height) / o.height) - 1) > 0.02)
+      bad_option(fmt::format("colour image size {}x{} has another aspect ratio than the depth maps ({}x{})",
+                             o.color_width, o.color_height, o.width, o.height));
+  }
   if (!(o.arc_deg > 0 && o.arc_deg <= 360))
     bad_option(fmt::format("arc {} degrees is outside 0-360 (how far round the object the camera goes)", o.arc_deg));
 }
@@ -184,15 +191,49 @@ static std::string truth_json(const sim::Scene& scene, const SimulateOptions& o,
       "  \"size_m\": {:.6f},\n  \"frames\": {},\n  \"rate_hz\": {},\n  \"seed\": {},\n"
       "  \"noise_profile\": \"{}\",\n  \"noise_scale\": {},\n  \"pose_noise_scale\": {},\n"
       "  \"orbit_radius_m\": {:.4f},\n  \"pitch_deg\": [{}],\n  \"arc_deg\": {},\n  \"speed_wobble\": {},\n"
-      "  \"object_triangles\": {},\n  \"object_triangles_seen\": {},\n  \"noise_overrides\": {{{}}}\n}}\n",
+      "  \"object_triangles\": {},\n  \"object_triangles_seen\": {},\n  \"noise_overrides\": {{{}}},\n  \"color\": {}\n}}\n",
       b.min.x, b.min.y, b.min.z, b.max.x, b.max.y, b.max.z, o.table ? "true" : "false", b.min.y,
       b.min.x - m, o.table ? base : b.min.y - m, b.min.z - m, b.max.x + m, b.max.y + m, b.max.z + m,
       b.min.x - m, o.table ? clip : b.min.y - m, b.min.z - m, b.max.x + m, b.max.y + m, b.max.z + m, o.size_m,
       o.frames, kRateHz, o.seed, o.noise_profile == NoiseProfile::plain ? "plain" : "measured", o.noise_scale,
-      o.pose_noise_scale, radius, pitch_list, o.arc_deg, o.speed_wobble, scene.object_world.triangles.size(), seen, overrides);
+      o.pose_noise_scale, radius, pitch_list, o.arc_deg, o.speed_wobble, scene.object_world.triangles.size(), seen, overrides,
+      o.color ? "\"rgb/: red, green, blue rise 0-255 across object_box_world along x, y, z (simulated_color)\""
+              : "null");
 }
 
 std::vector<std::string> measured_noise_parameter_names() { return sim::measured_noise_parameter_list(); }
+
+std::array<double, 3> simulated_color(const Vec3d& p, const Box3d& b) {
+  std::array<double, 3> c{};
+  for (int a = 0; a < 3; ++a) {
+    const double extent = b.max[a] - b.min[a];
+    c[a] = 255.0 * std::clamp(extent > 0 ? (p[a] - b.min[a]) / extent : 0.5, 0.0, 1.0);
+  }
+  return c;
+}
+
+namespace {
+/// The colour image of one frame: the scene rendered exactly at the colour size, each hit point
+/// painted with simulated_color, no hit a dark grey.
+image::ImageRgb8 render_color(const sim::Scene& scene, const sim::PinholeK& Kc, int w, int h, const Rigid3d& T,
+                              double max_range_m) {
+  const sim::ExactDepth ex = sim::render_exact(scene, Kc, w, h, T, max_range_m);
+  image::ImageRgb8 img;
+  img.width = w;
+  img.height = h;
+  img.pixels.assign(std::size_t(w) * h, {40, 40, 40});
+  for (int v = 0; v < h; ++v)
+    for (int u = 0; u < w; ++u) {
+      const std::size_t i = std::size_t(v) * w + u;
+      const double z = ex.depth_m[i];
+      if (!(z > 0)) continue;
+      const Vec3d pc{(u - Kc.cx) / Kc.fx * z, (v - Kc.cy) / Kc.fy * z, z};
+      const std::array<double, 3> c = simulated_color(T * pc, scene.object_box_world);
+      for (int k = 0; k < 3; ++k) img.pixels[i][k] = std::uint8_t(std::lround(c[k]));
+    }
+  return img;
+}
+}  // namespace
 
 SimulateReport simulate_capture(const Mesh& mesh, const fs::path& out_dir, const SimulateOptions& options) {
   validate(options);
@@ -268,6 +309,10 @@ SimulateReport simulate_capture(const Mesh& mesh, const fs::path& out_dir, const
   try {
     fs::create_directory(tmp / "depth");
     fs::create_directory(tmp / "confidence");
+    const int cw = options.color_width ? options.color_width : 2 * options.width;
+    const int ch = options.color_height ? options.color_height : 2 * options.height;
+    const sim::PinholeK Kc = K_rgb.scaled(double(cw) / sim::kRgbWidth, double(ch) / sim::kRgbHeight);
+    if (options.color) fs::create_directory(tmp / "rgb");
     tbb::parallel_for(tbb::blocked_range<int>(0, options.frames, 1), [&](const tbb::blocked_range<int>& r) {
       for (int f = r.begin(); f < r.end(); ++f) {
         const sim::ExactDepth exact =
@@ -285,6 +330,10 @@ SimulateReport simulate_capture(const Mesh& mesh, const fs::path& out_dir, const
         const std::string name = fmt::format("{:06d}.png", f);
         io::write_file_atomic(tmp / "depth" / name, image::encode_png_u16(depth));
         io::write_file_atomic(tmp / "confidence" / name, image::encode_png_u8(conf));
+        if (options.color)
+          io::write_file_atomic(tmp / "rgb" / name,
+                                image::encode_png_rgb8(render_color(scene, Kc, cw, ch,
+                                                                    poses[std::size_t(f)].T_world_camera, max_range_m)));
       }
     });
     io::write_file_atomic(tmp / "odometry.csv", odometry_csv(reported));
@@ -301,6 +350,7 @@ SimulateReport simulate_capture(const Mesh& mesh, const fs::path& out_dir, const
                           truth_json(scene, options, radius, sim::turn_pitches_deg(orbit), triangles_seen));
     fsync_folder(tmp / "depth");
     fsync_folder(tmp / "confidence");
+    if (options.color) fsync_folder(tmp / "rgb");
     fsync_folder(tmp);
 
     std::error_code ec;

@@ -238,3 +238,40 @@ TEST(Cli, HelpOnEverySubcommand) {
     EXPECT_NE(out.find("Usage"), std::string::npos) << out;
   }
 }
+
+TEST(Cli, ColorFromTheCapturesImages) {
+  sftest::TempDir tmp("sf-cli-color");
+  std::string out;
+  const fs::path cap = tmp / "cap";
+  ASSERT_EQ(run_command(cli() + " simulate " + spot() + " -o " + cap.string() +
+                            " --size 0.2 --frames 30 --seed 4 --color-size 384x288 -q",
+                        &out),
+            0)
+      << out;
+  EXPECT_TRUE(fs::exists(cap / "rgb" / "000029.png"));
+  const fs::path ply = tmp / "c.ply", report = tmp / "r.json";
+  ASSERT_EQ(run_command(cli() + " reconstruct " + cap.string() + " -o " + ply.string() + " --box " +
+                            suggested_box(cap) + " --color --report " + report.string(),
+                        &out),
+            0)
+      << out;
+  EXPECT_NE(out.find("colour      "), std::string::npos) << out;
+  const scanforge::Mesh m = scanforge::read_mesh(ply);
+  EXPECT_EQ(m.colors.size(), m.positions.size());
+  std::ifstream in(report);
+  const auto j = nlohmann::json::parse(in);
+  EXPECT_EQ(j["color"]["frames_with_color"].get<int>(), 30);
+  EXPECT_GT(j["color"]["seen_share"].get<double>(), 0.5);
+  // STL has no colours: refused before any work, nothing written, exit status 2.
+  const fs::path stl = tmp / "c.stl";
+  EXPECT_NE(run_command(cli() + " reconstruct " + cap.string() + " -o " + stl.string() + " --color -q", &out), 0);
+  EXPECT_NE(out.find("vertex colours need a .ply or .obj"), std::string::npos) << out;
+  EXPECT_FALSE(fs::exists(stl));
+  // A colour size of another aspect ratio than the depth maps is refused.
+  EXPECT_NE(run_command(cli() + " simulate " + spot() + " -o " + (tmp / "bad").string() +
+                            " --frames 2 --color-size 300x100 -q",
+                        &out),
+            0);
+  EXPECT_NE(out.find("another aspect ratio"), std::string::npos) << out;
+  EXPECT_FALSE(fs::exists(tmp / "bad"));
+}

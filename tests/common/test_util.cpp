@@ -70,4 +70,13 @@ int run_command(const std::string& command, std::string* output) {
   return -1;
 }
 
+std::string error_of(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const std::exception& e) {
+    return e.what();
+  }
+  return "";
+}
+
 }  // namespace sftest

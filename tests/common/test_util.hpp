@@ -4,6 +4,7 @@
 
 #include <cstddef>
 #include <filesystem>
+#include <functional>
 #include <string>
 
 namespace sftest {
@@ -39,5 +40,8 @@ std::filesystem::path cli_path();
 
 /// Runs a shell command, returns its exit status; stdout+stderr captured into *output.
 int run_command(const std::string& command, std::string* output = nullptr);
+
+/// The message of the exception `f` throws, or "" when it returns normally.
+std::string error_of(const std::function<void()>& f);
 
 }  // namespace sftest

@@ -1,0 +1,227 @@
+// Vertex colours from a capture's colour images (reconstruct --color), against a known answer:
+// `simulate --color` paints every surface point with a known function of its position
+// (simulated_color), so each output vertex (in the world frame) has an expected colour.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <string>
+#include <vector>
+
+#include "common/test_util.hpp"
+#include "image/image_io.hpp"
+#include "scanforge/capture.hpp"
+#include "scanforge/color.hpp"
+#include "scanforge/error.hpp"
+#include "scanforge/mesh.hpp"
+#include "scanforge/pipeline.hpp"
+#include "scanforge/simulate.hpp"
+
+namespace {
+
+using namespace scanforge;
+namespace fs = std::filesystem;
+
+struct SimCapture {
+  fs::path dir;
+  SimulateReport truth;
+};
+
+SimCapture simulated(const sftest::TempDir& tmp, const std::string& name, bool color, int frames = 60) {
+  SimulateOptions o;
+  o.frames = frames;
+  o.seed = 5;
+  o.size_m = 0.2;
+  o.color = color;
+  SimCapture c;
+  c.dir = tmp / name;
+  c.truth = simulate_capture(read_mesh(sftest::source_dir() / "data" / "spot.obj"), c.dir, o);
+  return c;
+}
+
+Box3d object_box(const SimCapture& c) {
+  Box3d b = c.truth.object_box_world;
+  const double m = 0.02;
+  b.min = b.min - Vec3d{m, 0, m};
+  b.min.y += 0.001;  // the box's bottom just above the table, as scanforge_sim.json suggests
+  b.max = b.max + Vec3d{m, m, m};
+  return b;
+}
+
+ReconstructOptions colour_options(const SimCapture& c, const fs::path& out) {
+  ReconstructOptions o;
+  o.input = c.dir;
+  o.output = out;
+  o.box = object_box(c);
+  o.world_frame = true;
+  o.color = true;
+  o.reject_outliers = false;  // colour does not depend on it; keeps the test fast
+  o.device = Device::cpu;
+  return o;
+}
+
+struct Errors {
+  double mean = 0, p95 = 0;
+};
+
+/// Per-channel absolute error of the vertex colours against `expected(position)`, over all
+/// channels of all vertices: mean and 95th percentile (8-bit levels).
+template <class F>
+Errors colour_errors(const Mesh& m, F expected, const std::vector<std::uint8_t>* only = nullptr, bool want = true) {
+  std::vector<double> e;
+  e.reserve(m.positions.size() * 3);
+  for (std::size_t i = 0; i < m.positions.size(); ++i) {
+    if (only && bool((*only)[i]) != want) continue;
+    const std::array<double, 3> want = expected(to_d(m.positions[i]));
+    for (int k = 0; k < 3; ++k) e.push_back(std::abs(double(m.colors[i][k]) - want[k]));
+  }
+  Errors r;
+  if (e.empty()) return r;
+  for (double x : e) r.mean += x;
+  r.mean /= double(e.size());
+  std::nth_element(e.begin(), e.begin() + std::ptrdiff_t(e.size() * 95 / 100), e.end());
+  r.p95 = e[e.size() * 95 / 100];
+  return r;
+}
+
+using sftest::error_of;
+
+TEST(Color, SimulatedColoursAreRecoveredAtEveryVertex) {
+  sftest::TempDir tmp("color");
+  const SimCapture c = simulated(tmp, "cap", true);
+  {
+    const auto cap = open_capture(c.dir);
+    EXPECT_EQ(cap->info().frames_with_color, cap->info().frames_usable);
+  }
+  for (const char* ext : {".ply", ".obj"}) {
+    SCOPED_TRACE(ext);
+    const fs::path out = tmp / (std::string("spot") + ext);
+    const ReconstructReport r = reconstruct(colour_options(c, out));
+    ASSERT_TRUE(r.color.has_value());
+    EXPECT_EQ(r.color->frames_with_color, 60u);
+    EXPECT_GT(r.color->frames_used, 50u);
+    EXPECT_GT(double(r.color->vertices_seen), 0.6 * double(r.color->vertices));
+    EXPECT_EQ(r.color->vertices_seen + r.color->vertices_filled + r.color->vertices_default, r.color->vertices);
+
+    const Mesh m = read_mesh(out);
+    ASSERT_EQ(m.colors.size(), m.positions.size());
+    const Box3d box = c.truth.object_box_world;
+    ASSERT_EQ(r.color->vertex_seen.size(), m.positions.size());
+    const auto truth = [&](Vec3d p) { return simulated_color(p, box); };
+    const Errors right = colour_errors(m, truth);
+    const Errors seen = colour_errors(m, truth, &r.color->vertex_seen, true);
+    const Errors filled = colour_errors(m, truth, &r.color->vertex_seen, false);
+    std::printf("colour error (8-bit levels, mean / p95): all %.2f / %.2f, seen %.2f / %.2f, filled %.2f / %.2f\n",
+                right.mean, right.p95, seen.mean, seen.p95, filled.mean, filled.p95);
+    // Misregistered colour (the image's axes swapped, the colour camera's scale off) moves the
+    // samples across the gradient: check that the measure would see it.
+    const Errors swapped = colour_errors(m, [&](Vec3d p) {
+      auto v = simulated_color(p, box);
+      std::swap(v[0], v[2]);
+      return v;
+    });
+    // Vertices the images saw: within a few levels (the gradient spans 255 levels over 11-20
+    // cm, so 5 levels is 2-4 mm of misplacement).
+    EXPECT_LT(seen.mean, 5.0);
+    EXPECT_LT(seen.p95, 20.0);
+    EXPECT_GT(swapped.mean, 4 * seen.mean);
+    // Vertices no image saw (the feet's soles, the belly) take their neighbours' colours: a
+    // guess, but a better one than a flat grey.
+    const Errors grey = colour_errors(m, [&](Vec3d) { return std::array<double, 3>{190, 190, 190}; },
+                                      &r.color->vertex_seen, false);
+    EXPECT_LT(filled.mean, 0.5 * grey.mean);
+    EXPECT_LT(right.mean, 10.0);
+  }
+}
+
+TEST(Color, ColourNeedsAFormatThatStoresItAndACaptureThatHasIt) {
+  sftest::TempDir tmp("colorerr");
+  const SimCapture plain = simulated(tmp, "plain", false, 8);
+  // No colour images: refused before any work, naming the folder; nothing written.
+  ReconstructOptions o = colour_options(plain, tmp / "out.ply");
+  std::string msg = error_of([&] { reconstruct(o); });
+  EXPECT_NE(msg.find(plain.dir.string()), std::string::npos) << msg;
+  EXPECT_NE(msg.find("no colour images"), std::string::npos) << msg;
+  EXPECT_FALSE(fs::exists(tmp / "out.ply"));
+  // A Stray capture with its rgb.mp4 only: the message says how to extract the frames.
+  std::ofstream(plain.dir / "rgb.mp4") << "not really a video";
+  msg = error_of([&] { reconstruct(o); });
+  EXPECT_NE(msg.find("ffmpeg"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("rgb.mp4"), std::string::npos) << msg;
+  // STL stores no colour; evidence colours and image colours exclude each other.
+  const SimCapture c = simulated(tmp, "col", true, 8);
+  ReconstructOptions stl = colour_options(c, tmp / "out.stl");
+  msg = error_of([&] { reconstruct(stl); });
+  EXPECT_NE(msg.find("out.stl: vertex colours need a .ply or .obj"), std::string::npos) << msg;
+  ReconstructOptions both = colour_options(c, tmp / "both.ply");
+  both.extraction.vertex_evidence = true;
+  msg = error_of([&] { reconstruct(both); });
+  EXPECT_NE(msg.find("choose one"), std::string::npos) << msg;
+  EXPECT_FALSE(fs::exists(tmp / "out.stl"));
+  EXPECT_FALSE(fs::exists(tmp / "both.ply"));
+}
+
+TEST(Color, ACorruptColourImageFailsTheRunNamingItAndWritesNothing) {
+  sftest::TempDir tmp("colorbad");
+  const SimCapture c = simulated(tmp, "cap", true, 8);
+  const fs::path bad = c.dir / "rgb" / "000003.png";
+  std::string bytes;
+  {
+    std::ifstream in(bad, std::ios::binary);
+    bytes.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+  }
+  std::ofstream(bad, std::ios::binary | std::ios::trunc) << bytes.substr(0, bytes.size() / 2);
+  const fs::path out = tmp / "out.ply";
+  std::ofstream(out) << "the user's older file";
+  const std::string msg = error_of([&] { reconstruct(colour_options(c, out)); });
+  EXPECT_NE(msg.find(bad.string()), std::string::npos) << msg;
+  EXPECT_NE(msg.find("corrupt or truncated PNG"), std::string::npos) << msg;
+  std::ifstream in(out);
+  std::string kept((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  EXPECT_EQ(kept, "the user's older file");
+  // A colour image of another aspect ratio than its depth map cannot be registered to it.
+  image::ImageRgb8 wide;
+  wide.width = 300;
+  wide.height = 100;
+  wide.pixels.assign(std::size_t(300) * 100, {10, 20, 30});
+  std::ofstream(bad, std::ios::binary | std::ios::trunc) << image::encode_png_rgb8(wide);
+  const std::string aspect = error_of([&] { reconstruct(colour_options(c, out)); });
+  EXPECT_NE(aspect.find(bad.string() + ": wrong image size"), std::string::npos) << aspect;
+}
+
+TEST(Color, RealRecord3dCaptureTakesItsColourFromTheJpegsItKept) {
+  SF_REQUIRE_SHARED(cap, "captures/record3d-door-handle");
+  std::size_t jpgs = 0;
+  for (const auto& e : fs::directory_iterator(cap / "rgb"))
+    if (e.path().extension() == ".jpg" && fs::exists(cap / "depth" / (e.path().stem().string() + ".exr"))) ++jpgs;
+  const auto src = open_capture(cap);
+  EXPECT_EQ(src->info().frames_with_color, jpgs);
+  sftest::TempDir tmp("colorreal");
+  ReconstructOptions o;
+  o.input = cap;
+  o.output = tmp / "door.ply";
+  o.voxel_size_m = 0.005;
+  o.color = true;
+  o.device = Device::cpu;
+  const ReconstructReport r = reconstruct(o);
+  ASSERT_TRUE(r.color.has_value());
+  EXPECT_EQ(r.color->frames_with_color, jpgs);
+  EXPECT_GT(r.color->frames_used, jpgs / 2);
+  EXPECT_GT(double(r.color->vertices_seen), 0.2 * double(r.color->vertices));
+  const Mesh m = read_mesh(o.output);
+  ASSERT_EQ(m.colors.size(), m.positions.size());
+  // A real scene's colours vary: not one flat colour, not the grey of unseen parts.
+  double mean[3] = {0, 0, 0}, var = 0;
+  for (const auto& c : m.colors)
+    for (int k = 0; k < 3; ++k) mean[k] += c[k];
+  for (double& x : mean) x /= double(m.colors.size());
+  for (const auto& c : m.colors)
+    for (int k = 0; k < 3; ++k) var += (c[k] - mean[k]) * (c[k] - mean[k]);
+  EXPECT_GT(std::sqrt(var / (3.0 * double(m.colors.size()))), 5.0);
+  EXPECT_TRUE(check_mesh(m).printable);
+}
+
+}  // namespace
