@@ -47,6 +47,14 @@ Mesh cube_with_normals() {
                  {2, 6, 3}, {3, 6, 7}, {0, 4, 2}, {2, 4, 6}, {1, 3, 5}, {3, 7, 5}};
   return m;
 }
+/// A small JPEG written by libjpeg's own compressor: a colour pattern, `components` 3 (RGB) or
+/// 1 (grey), baseline or progressive.
+std::string jpeg_seed(int w, int h, int components, bool progressive) {
+  return sftest::encode_jpeg_reference(w, h, components, 80, progressive, [&](int x, int y, int k) {
+    return std::uint8_t(((x * components + k) * 7 + y * 13) & 0xFF);
+  });
+}
+
 std::string first_lines(const std::string& text, int n) {
   std::size_t p = 0;
   for (int i = 0; i < n && p != std::string::npos; ++i) p = text.find('\n', p + 1);
@@ -175,6 +183,21 @@ int main(int argc, char** argv) {
     for (auto& s2 : s) s2 &= 0xff;
     put("png_confidence", "interlaced-5x4.png", sftest::encode_png_reference({5, 4, 8, PNG_COLOR_TYPE_GRAY, true}, s));
     put("png_confidence", "wrong-16bit.png", sftest::png_u16(2, 2, {1, 2, 3, 4}));
+  }
+
+  // ---- colour images: JPEG (baseline, progressive, grey) and PNG (RGB, palette, grey+alpha)
+  {
+    put("color_image", "rgb-24x16.jpg", jpeg_seed(24, 16, 3, false));
+    put("color_image", "progressive-17x9.jpg", jpeg_seed(17, 9, 3, true));
+    put("color_image", "grey-8x8.jpg", jpeg_seed(8, 8, 1, false));
+    std::vector<std::uint32_t> rgb(6 * 4 * 3), pal(6 * 4), ga(6 * 4 * 2);
+    for (std::size_t i = 0; i < rgb.size(); ++i) rgb[i] = std::uint32_t((i * 29) & 0xFF);
+    for (std::size_t i = 0; i < pal.size(); ++i) pal[i] = std::uint32_t(i % 16);
+    for (std::size_t i = 0; i < ga.size(); ++i) ga[i] = std::uint32_t((i * 11) & 0xFF);
+    put("color_image", "rgb-6x4.png", sftest::encode_png_reference({6, 4, 8, PNG_COLOR_TYPE_RGB, false}, rgb));
+    put("color_image", "palette4-6x4.png", sftest::encode_png_reference({6, 4, 4, PNG_COLOR_TYPE_PALETTE, false}, pal));
+    put("color_image", "grey-alpha-6x4.png",
+        sftest::encode_png_reference({6, 4, 8, PNG_COLOR_TYPE_GRAY_ALPHA, true}, ga));
   }
 
   // ---- EXR depth: every compression OpenEXR offers for a small HALF/FLOAT channel, and tiles

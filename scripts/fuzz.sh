@@ -47,7 +47,7 @@ while [[ $# -gt 0 ]]; do
   esac
 done
 
-ALL_TARGETS=(png_depth png_confidence exr_depth stray_odometry stray_camera_matrix record3d_metadata
+ALL_TARGETS=(png_depth png_confidence exr_depth color_image stray_odometry stray_camera_matrix record3d_metadata
   seven_scenes_pose seven_scenes_intrinsics redwood_log redwood_intrinsics polycam_camera scanner3d_frame jpeg_size
   arkitscenes_pincam arkitscenes_traj mesh_stl mesh_obj mesh_ply mesh_off volume_npy)
 [[ ${#TARGETS[@]} -eq 0 ]] && TARGETS=("${ALL_TARGETS[@]}")

@@ -1,10 +1,6 @@
 // Colour image decoding: PNG of every colour type to 8-bit RGB, and JPEG (libjpeg-turbo), checked
 // against images written by the reference libraries (libpng through test_writers.hpp, libjpeg's
 // own compressor here), never against our own encoder alone.
-#include <cstddef>
-#include <cstdio>  // jpeglib.h needs FILE and size_t first
-#include <jpeglib.h>
-
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -38,41 +34,10 @@ std::array<std::uint8_t, 3> picture(int x, int y, int w, int h) {
   return {std::uint8_t(p[0]), std::uint8_t(p[1]), std::uint8_t(p[2])};
 }
 
-/// A JPEG written by libjpeg's own compressor (`components` 3: RGB input, 1: greyscale).
+/// A JPEG of the test picture written by libjpeg's own compressor (`components` 3: RGB, 1: grey).
 std::string reference_jpeg(int w, int h, int quality, int components = 3, bool progressive = false) {
-  jpeg_compress_struct c;
-  jpeg_error_mgr err;
-  c.err = jpeg_std_error(&err);
-  jpeg_create_compress(&c);
-  unsigned char* buf = nullptr;
-  unsigned long size = 0;
-  jpeg_mem_dest(&c, &buf, &size);
-  c.image_width = unsigned(w);
-  c.image_height = unsigned(h);
-  c.input_components = components;
-  c.in_color_space = components == 3 ? JCS_RGB : JCS_GRAYSCALE;
-  jpeg_set_defaults(&c);
-  jpeg_set_quality(&c, quality, TRUE);
-  if (progressive) jpeg_simple_progression(&c);
-  jpeg_start_compress(&c, TRUE);
-  std::vector<unsigned char> row(std::size_t(w) * components);
-  while (c.next_scanline < c.image_height) {
-    const int y = int(c.next_scanline);
-    for (int x = 0; x < w; ++x) {
-      const auto p = picture(x, y, w, h);
-      if (components == 3)
-        for (int k = 0; k < 3; ++k) row[std::size_t(x) * 3 + k] = p[k];
-      else
-        row[std::size_t(x)] = p[0];
-    }
-    JSAMPROW r = row.data();
-    jpeg_write_scanlines(&c, &r, 1);
-  }
-  jpeg_finish_compress(&c);
-  jpeg_destroy_compress(&c);
-  std::string out(reinterpret_cast<const char*>(buf), size);
-  std::free(buf);
-  return out;
+  return sftest::encode_jpeg_reference(w, h, components, quality, progressive,
+                                       [&](int x, int y, int k) { return picture(x, y, w, h)[std::size_t(k)]; });
 }
 
 /// Mean absolute difference from the picture of `stored_w` x `stored_h` that `img` decodes,

@@ -11,11 +11,16 @@
 #include <half.h>
 #include <png.h>
 
+#include <cstdio>  // jpeglib.h needs FILE and size_t first
+#include <jpeglib.h>
+
 #include <array>
 #include <cstdint>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <iterator>
 #include <stdexcept>
 #include <string>
@@ -100,6 +105,40 @@ inline std::string encode_png_reference(const PngSpec& s, const std::vector<std:
   for (auto& r : rows) ptrs.push_back(r.data());
   std::string out;
   if (!png_write_rows(s, ptrs.data(), &out)) throw std::runtime_error("libpng write failed");
+  return out;
+}
+
+/// A JPEG written by libjpeg's own compressor: `components` 3 (RGB) or 1 (grey) samples
+/// sample(x, y, channel), at `quality`, baseline or progressive.
+inline std::string encode_jpeg_reference(int w, int h, int components, int quality, bool progressive,
+                                         const std::function<std::uint8_t(int, int, int)>& sample) {
+  jpeg_compress_struct c;
+  jpeg_error_mgr err;
+  c.err = jpeg_std_error(&err);
+  jpeg_create_compress(&c);
+  unsigned char* buf = nullptr;
+  unsigned long size = 0;
+  jpeg_mem_dest(&c, &buf, &size);
+  c.image_width = unsigned(w);
+  c.image_height = unsigned(h);
+  c.input_components = components;
+  c.in_color_space = components == 3 ? JCS_RGB : JCS_GRAYSCALE;
+  jpeg_set_defaults(&c);
+  jpeg_set_quality(&c, quality, TRUE);
+  if (progressive) jpeg_simple_progression(&c);
+  jpeg_start_compress(&c, TRUE);
+  std::vector<unsigned char> row(std::size_t(w) * components);
+  while (c.next_scanline < c.image_height) {
+    const int y = int(c.next_scanline);
+    for (int x = 0; x < w; ++x)
+      for (int k = 0; k < components; ++k) row[std::size_t(x) * components + k] = sample(x, y, k);
+    JSAMPROW r = row.data();
+    jpeg_write_scanlines(&c, &r, 1);
+  }
+  jpeg_finish_compress(&c);
+  jpeg_destroy_compress(&c);
+  std::string out(reinterpret_cast<const char*>(buf), size);
+  std::free(buf);
   return out;
 }
 
