@@ -18,6 +18,7 @@
 
 #include "scanforge/capture.hpp"
 #include "scanforge/geometry.hpp"
+#include "scanforge/limits.hpp"
 #include "scanforge/mesh.hpp"
 
 namespace scanforge {
@@ -30,6 +31,7 @@ struct ColorOptions {
   double min_cos = 0.2;
   /// Called with the fraction of frames read, in [0, 1].
   std::function<void(double)> progress;
+  Limits limits = default_limits();  ///< image size limits for the colour images
 };
 
 struct ColorStats {

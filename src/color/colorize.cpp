@@ -145,7 +145,7 @@ ColorStats color_mesh_from_capture(Mesh& mesh, const Rigid3d& T_world_mesh, Capt
     if (opt.progress) opt.progress(double(read) / double(total));
     if (f.color_path.empty()) continue;
     double scale = 1;
-    const image::ImageRgb8 img = image::read_color_image(f.color_path, default_limits(), 2 * f.width, &scale);
+    const image::ImageRgb8 img = image::read_color_image(f.color_path, opt.limits, 2 * f.width, &scale);
     const double sx = double(img.width) / f.width, sy = double(img.height) / f.height;
     if (std::abs(sx / sy - 1.0) > 0.02)
       throw Error(ErrorKind::invalid_input,

@@ -195,6 +195,7 @@ ReconstructReport reconstruct(const ReconstructOptions& opt, const ProgressFn& p
   fo.release_volume = [&integrator] { integrator.reset(); };
   if (opt.color) {
     ColorOptions co = opt.color_options;
+    co.limits = opt.limits;
     if (!(co.surface_tolerance_m > 0)) co.surface_tolerance_m = std::max(3 * opt.voxel_size_m, 0.006);
     if (progress) co.progress = [&progress](double x) { progress("color", x); };
     fo.color = [&src, &rep, co](Mesh& m, const Rigid3d& T) { rep.color = color_mesh_from_capture(m, T, *src, co); };
