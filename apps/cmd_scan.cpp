@@ -28,7 +28,7 @@ struct Args {
   std::string input, output, report, events, box, margin, weights, max_memory;
   double voxel = 0.002, trunc = 0, max_depth = 5.0, min_depth = 0.1, rate_hz = 10, fps = 30, min_seen = 0.1;
   int sectors = 12, min_frames = 60, min_bands = 1, fit_frames = 5;
-  bool realtime = false, force = false, world_frame = false, quiet = false;
+  bool realtime = false, force = false, world_frame = false, quiet = false, color = false;
   ExtractCliOptions ex;
   LimitCliOptions limits;
 };
@@ -173,6 +173,13 @@ void print_summary(const nlohmann::ordered_json& j, const ScanSession& s, const 
   if (j.contains("mesh"))
     std::printf("mesh        %d triangles, %d vertices, flat base %.4g m2\n", j["mesh"]["triangles"].get<int>(),
                 j["mesh"]["vertices"].get<int>(), num(j["mesh"]["flat_base_m2"]));
+  if (j.contains("color")) {
+    const auto& c = j["color"];
+    const double n = num(c["vertices_seen"]) + num(c["vertices_filled"]) + num(c["vertices_default"]);
+    std::printf("colour      %.1f%% of the vertices from %d of %d colour images, %.1f%% from their neighbours\n",
+                n > 0 ? 100 * num(c["vertices_seen"]) / n : 0.0, c["frames_used"].get<int>(),
+                c["frames_with_color"].get<int>(), n > 0 ? 100 * num(c["vertices_filled"]) / n : 0.0);
+  }
   if (j.contains("output")) std::printf("written     %s\n", j["output"].get<std::string>().c_str());
   std::printf("report      %s\n", report_path.c_str());
 }
@@ -214,6 +221,9 @@ void register_fn(CLI::App& app) {
   sub->add_option("--confidence-weights", a->weights, "Observation weights low,medium,high (default 0.2,0.6,1)");
   sub->add_option("--max-memory", a->max_memory, "Largest volume to allocate, e.g. 4G (default: half of RAM)");
   sub->add_flag("--world-frame", a->world_frame, "Write metres in the capture's world frame (no printer frame)");
+  sub->add_flag("--color,--colour", a->color,
+                "Colour the vertices from the capture's colour images (every image of the capture, read again "
+                "after the scan; a .ply or .obj output)");
   sub->add_flag("-q,--quiet", a->quiet, "No progress output and no summary");
   a->ex.add_to(sub);
   a->limits.add_to(sub, true, false);
@@ -226,7 +236,7 @@ void register_fn(CLI::App& app) {
     {
       ExtractParams xp;
       a->ex.apply(xp);
-      (void)output_mesh_format(a->output, xp);  // an unknown extension, or colours STL cannot hold
+      (void)output_mesh_format(a->output, xp, a->color);  // an unknown extension, or colours STL cannot hold
     }
     if (!(a->rate_hz > 0) || !std::isfinite(a->rate_hz)) throw Error(ErrorKind::invalid_input, "--rate must be a positive number of Hz");
     if (!(a->fps > 0) || !std::isfinite(a->fps)) throw Error(ErrorKind::invalid_input, "--fps must be a positive number");
@@ -238,6 +248,8 @@ void register_fn(CLI::App& app) {
     if (!a->max_memory.empty()) co.limits.max_volume_bytes = parse_bytes(a->max_memory);
     auto src = open_capture(a->input, co);
     const CaptureInfo info = src->info();
+    if (a->color && info.frames_with_color == 0)
+      throw Error(ErrorKind::invalid_input, "--color: " + no_color_images_message(info));
 
     SessionOptions so;
     so.voxel_size_m = a->voxel;
@@ -258,6 +270,13 @@ void register_fn(CLI::App& app) {
     so.gate.min_frames = a->min_frames;
     so.gate.min_bands = a->min_bands;
     so.world_frame = a->world_frame;
+    if (a->color) {
+      ColorOptions cop;
+      cop.surface_tolerance_m = std::max(3 * a->voxel, 0.006);
+      cop.limits = co.limits;
+      // After the scan: every colour image of the capture, read from its start again.
+      so.color = [&src, cop](Mesh& m, const Rigid3d& T) { return color_mesh_from_capture(m, T, *src, cop); };
+    }
     std::optional<Box3d> given;
     if (!a->box.empty()) given = parse_box(a->box);
 

@@ -93,8 +93,10 @@ struct FinishOptions {
   std::function<void()> release_volume;
   /// When set, gives the extracted mesh its vertex colours (Mesh::colors; positions in volume
   /// coordinates, T_world_volume maps them into the world) before it is transformed, checked
-  /// and written: the output must then be .ply or .obj. Runs after release_volume.
-  std::function<void(Mesh& mesh_volume, const Rigid3d& T_world_volume)> color;
+  /// and written: the output must then be .ply or .obj. Runs after release_volume. Typically
+  /// color_mesh_from_capture over the capture the volume was fused from.
+  using ColorFn = std::function<ColorStats(Mesh& mesh_volume, const Rigid3d& T_world_volume)>;
+  ColorFn color;
 };
 
 struct FinishReport {
@@ -102,6 +104,7 @@ struct FinishReport {
   std::size_t vertices = 0, triangles = 0;
   double extract_s = 0, color_s = 0, write_s = 0;
   std::string device;
+  std::optional<ColorStats> color;  ///< what FinishOptions::color reported, when set
 };
 
 /// The format of an output mesh path (mesh_format_from_path), refused with Error(invalid_input)

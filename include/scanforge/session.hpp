@@ -267,6 +267,10 @@ struct SessionOptions {
   CoverageOptions coverage;
   GateOptions gate;
   bool world_frame = false;           ///< write the mesh in world metres, not printer mm
+  /// When set, finish() colours the mesh with it before writing (positions in the box frame,
+  /// T_world_box given; the output must be .ply or .obj). `scanforge scan --color` passes
+  /// color_mesh_from_capture over the capture being replayed; a live app, its own images.
+  FinishOptions::ColorFn color;
 };
 
 /// A guided scan. Thread-safe: one thread may feed frames while others read the state and

@@ -110,7 +110,7 @@ FinishReport finish_volume(const TsdfVolume& volume, const FinishOptions& opt) {
   Mesh mesh = pipeline_detail::colored_by_evidence(std::move(ex));
   if (opt.color) {
     auto tc = Clock::now();
-    opt.color(mesh, opt.T_world_volume);
+    rep.color = opt.color(mesh, opt.T_world_volume);
     rep.color_s = seconds_since(tc);
   }
   auto t1 = Clock::now();

@@ -198,7 +198,7 @@ ReconstructReport reconstruct(const ReconstructOptions& opt, const ProgressFn& p
     co.limits = opt.limits;
     if (!(co.surface_tolerance_m > 0)) co.surface_tolerance_m = std::max(3 * opt.voxel_size_m, 0.006);
     if (progress) co.progress = [&progress](double x) { progress("color", x); };
-    fo.color = [&src, &rep, co](Mesh& m, const Rigid3d& T) { rep.color = color_mesh_from_capture(m, T, *src, co); };
+    fo.color = [&src, co](Mesh& m, const Rigid3d& T) { return color_mesh_from_capture(m, T, *src, co); };
   }
   if (progress) progress("extract", 0.0);
   FinishReport fr = finish_volume(vol, fo);
@@ -209,6 +209,7 @@ ReconstructReport reconstruct(const ReconstructOptions& opt, const ProgressFn& p
   rep.triangles = fr.triangles;
   rep.stage_seconds["extract"] = fr.extract_s;
   if (opt.color) rep.stage_seconds["color"] = fr.color_s;
+  rep.color = std::move(fr.color);
   rep.stage_seconds["write"] = fr.write_s;
   rep.output = opt.output;
   return rep;

@@ -419,7 +419,7 @@ std::filesystem::path ScanSession::finish(const std::filesystem::path& output, b
       g = evaluate_gate(s.cov, int(s.stats.frames_integrated), s.opt.gate);
     }
     if (!g.open && !force) throw Error(ErrorKind::invalid_state, "cannot finish yet: " + g.message);
-    (void)output_mesh_format(output, s.opt.extraction);  // an unknown extension fails here, still scanning
+    (void)output_mesh_format(output, s.opt.extraction, bool(s.opt.color));  // an unknown extension fails here, still scanning
     box = *s.box;
     ScanState st;
     st.box = box;
@@ -448,7 +448,7 @@ std::filesystem::path ScanSession::finish(const std::filesystem::path& output, b
       s.emit(ScanPhase::processing, std::move(st));
     };
     FinishReport fr;
-    const MeshFormat fmt = output_mesh_format(output, s.opt.extraction);
+    const MeshFormat fmt = output_mesh_format(output, s.opt.extraction, bool(s.opt.color));
     progress(0.05);
     const auto t0 = Clock::now();
     ExtractResult ex = extract_surface(volume, s.opt.extraction, s.opt.device);
@@ -480,10 +480,14 @@ std::filesystem::path ScanSession::finish(const std::filesystem::path& output, b
       s.measured_pub = measured;
     }
     progress(0.65);
+    Mesh mesh = pipeline_detail::colored_by_evidence(std::move(ex));
+    if (s.opt.color) {
+      const auto tc = Clock::now();
+      fr.color = s.opt.color(mesh, box.T_world_box);
+      fr.color_s = std::chrono::duration<double>(Clock::now() - tc).count();
+    }
     const auto t1 = Clock::now();
-    const Mesh out =
-        pipeline_detail::to_output_frame(pipeline_detail::colored_by_evidence(std::move(ex)), s.opt.world_frame,
-                                         box.T_world_box, Vec3d{0, 0, 1});
+    const Mesh out = pipeline_detail::to_output_frame(std::move(mesh), s.opt.world_frame, box.T_world_box, Vec3d{0, 0, 1});
     progress(0.7);
     pipeline_detail::write_verified_mesh(output, out, fmt);  // checked while written
     fr.write_s = std::chrono::duration<double>(Clock::now() - t1).count();
@@ -728,6 +732,13 @@ std::string ScanSession::report_json() const {
                  {"extract_s", r.extract_s},
                  {"write_s", r.write_s},
                  {"device", r.device}};
+    if (r.color)
+      j["color"] = {{"frames_with_color", r.color->frames_with_color},
+                    {"frames_used", r.color->frames_used},
+                    {"vertices_seen", r.color->vertices_seen},
+                    {"vertices_filled", r.color->vertices_filled},
+                    {"vertices_default", r.color->vertices_default},
+                    {"color_s", r.color_s}};
   }
   return j.dump(2);
 }

@@ -339,6 +339,42 @@ TEST(ScanCli, ClearFailures) {
   EXPECT_EQ(read_json(tmp / "n.scan.json")["phase"], "failed");
 }
 
+TEST(ScanCli, ColorFromTheCapturesImagesAfterTheScan) {
+  sftest::TempDir tmp("sf-scan-color");
+  SimulateOptions o;
+  o.frames = 120;
+  o.seed = 2;
+  o.color = true;
+  const SimulateReport truth = simulate_capture(read_mesh(sftest::source_dir() / "data" / "spot.obj"), tmp / "cap", o);
+  std::string out;
+  const fs::path ply = tmp / "s.ply";
+  int rc = run_command(cli() + " scan " + (tmp / "cap").string() + " -o " + ply.string() + " --color --world-frame", &out);
+  ASSERT_EQ(rc, 0) << out;
+  EXPECT_NE(out.find("colour      "), std::string::npos) << out;
+  const json r = read_json(tmp / "s.scan.json");
+  EXPECT_EQ(r["color"]["frames_with_color"].get<int>(), 120);
+  const Mesh m = read_mesh(ply);
+  ASSERT_EQ(m.colors.size(), m.positions.size());
+  // The known answer (simulated_color) at the vertices, world frame: close on average.
+  double err = 0;
+  for (std::size_t i = 0; i < m.positions.size(); ++i) {
+    const auto want = simulated_color(to_d(m.positions[i]), truth.object_box_world);
+    for (int k = 0; k < 3; ++k) err += std::abs(m.colors[i][k] - want[std::size_t(k)]);
+  }
+  EXPECT_LT(err / (3.0 * double(m.positions.size())), 10.0);
+  // Colour in STL, or from a capture without colour images: refused before the scan.
+  rc = run_command(cli() + " scan " + (tmp / "cap").string() + " -o " + (tmp / "s.stl").string() + " --color", &out);
+  EXPECT_EQ(rc, 2) << out;
+  EXPECT_NE(out.find("vertex colours need a .ply or .obj"), std::string::npos) << out;
+  const SimCapture& plain = simulated("spot-color-none", sftest::source_dir() / "data" / "spot.obj", 0.2, 3, 20);
+  rc = run_command(cli() + " scan " + plain.dir.string() + " -o " + (tmp / "p.ply").string() + " --color", &out);
+  EXPECT_EQ(rc, 2) << out;
+  EXPECT_NE(out.find("no colour images"), std::string::npos) << out;
+  EXPECT_FALSE(fs::exists(tmp / "s.stl"));
+  EXPECT_FALSE(fs::exists(tmp / "p.ply"));
+  EXPECT_FALSE(fs::exists(tmp / "p.scan.json")) << "refused before the scan: no record of a scan";
+}
+
 TEST(ScanCli, SimulatedBunnyFromSharedData) {
   SF_REQUIRE_SHARED(bunny, "meshes/bunny.off");
   const SimCapture& c = simulated("bunny", bunny, 0.25, 4, 100);
