@@ -74,6 +74,14 @@ class CaptureSource {
   virtual bool next(Frame& out) = 0;
   /// Starts again from the first usable frame.
   virtual void rewind() = 0;
+  /// Reads the next usable frame that has a colour image (Frame::color_path), passing over the
+  /// others; returns false at the end. Folder captures pass over them without decoding their
+  /// depth maps (the colour pass of --color reads only the frames that kept an image).
+  virtual bool next_with_color(Frame& out) {
+    while (next(out))
+      if (!out.color_path.empty()) return true;
+    return false;
+  }
 };
 
 /// Detects the layout of `folder` and opens it. Throws Error(invalid_input) with a message

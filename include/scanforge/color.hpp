@@ -29,7 +29,7 @@ struct ColorOptions {
   double surface_tolerance_m = 0;
   /// Views more oblique than this (cosine between normal and view ray) are not used.
   double min_cos = 0.2;
-  /// Called with the fraction of frames read, in [0, 1].
+  /// Called with the fraction of the colour images read, in [0, 1].
   std::function<void(double)> progress;
   Limits limits = default_limits();  ///< image size limits for the colour images
 };
@@ -51,8 +51,9 @@ struct ColorStats {
 std::string no_color_images_message(const CaptureInfo& info);
 
 /// Sets mesh.colors (one per vertex). Vertex positions and normals are in the mesh's own frame,
-/// T_world_mesh maps them into the capture's world. Reads every usable frame of `capture` from
-/// its start (the source is rewound first and left at its end). Throws Error(invalid_input)
+/// T_world_mesh maps them into the capture's world. Reads every usable frame of `capture` that
+/// has a colour image, from its start (CaptureSource::next_with_color; the source is rewound
+/// first and left at its end). Throws Error(invalid_input)
 /// when the capture has no colour image (naming the folder and, where there is one, the
 /// capture's colour_note), or naming the file for a corrupt colour image or one whose aspect
 /// ratio differs from the depth map's.

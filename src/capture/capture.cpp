@@ -181,6 +181,11 @@ class FolderSource final : public CaptureSource {
 
   void rewind() override { cursor_ = 0; }
 
+  bool next_with_color(Frame& out) override {
+    while (cursor_ < usable_.size() && d_.frames[usable_[cursor_]].color_path.empty()) ++cursor_;
+    return next(out);
+  }
+
   bool next(Frame& out) override {
     if (cursor_ >= usable_.size()) return false;
     const std::size_t listed_index = usable_[cursor_];

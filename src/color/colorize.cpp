@@ -139,11 +139,10 @@ ColorStats color_mesh_from_capture(Mesh& mesh, const Rigid3d& T_world_mesh, Capt
   capture.rewind();
   Frame f;
   std::size_t read = 0;
-  const std::size_t total = std::max<std::size_t>(1, info.frames_usable);
-  while (capture.next(f)) {
+  const std::size_t total = std::max<std::size_t>(1, info.frames_with_color);
+  while (capture.next_with_color(f)) {
     ++read;
-    if (opt.progress) opt.progress(double(read) / double(total));
-    if (f.color_path.empty()) continue;
+    if (opt.progress) opt.progress(std::min(1.0, double(read) / double(total)));
     double scale = 1;
     const image::ImageRgb8 img = image::read_color_image(f.color_path, opt.limits, 2 * f.width, &scale);
     const double sx = double(img.width) / f.width, sy = double(img.height) / f.height;
