@@ -192,6 +192,32 @@ TEST(Color, ACorruptColourImageFailsTheRunNamingItAndWritesNothing) {
   EXPECT_NE(aspect.find(bad.string() + ": wrong image size"), std::string::npos) << aspect;
 }
 
+TEST(Color, FramesWithoutAColourImageArePassedOver) {
+  sftest::TempDir tmp("colorsome");
+  const SimCapture c = simulated(tmp, "cap", true, 8);
+  fs::remove(c.dir / "rgb" / "000002.png");
+  fs::remove(c.dir / "rgb" / "000005.png");
+  const auto src = open_capture(c.dir);
+  EXPECT_EQ(src->info().frames_usable, 8u);
+  EXPECT_EQ(src->info().frames_with_color, 6u);
+  Frame f;
+  std::vector<std::string> names;
+  while (src->next_with_color(f)) {
+    EXPECT_EQ(f.color_path, c.dir / "rgb" / (f.name + ".png"));
+    EXPECT_EQ(f.depth_m.size(), std::size_t(f.width) * f.height);
+    names.push_back(f.name);
+  }
+  EXPECT_EQ(names, (std::vector<std::string>{"000000", "000001", "000003", "000004", "000006", "000007"}));
+  src->rewind();
+  std::size_t with = 0, all = 0;
+  while (src->next(f)) ++all, with += !f.color_path.empty();
+  EXPECT_EQ(all, 8u);
+  EXPECT_EQ(with, 6u);
+  const ReconstructReport r = reconstruct(colour_options(c, tmp / "some.ply"));
+  ASSERT_TRUE(r.color.has_value());
+  EXPECT_EQ(r.color->frames_with_color, 6u);
+}
+
 TEST(Color, RealRecord3dCaptureTakesItsColourFromTheJpegsItKept) {
   SF_REQUIRE_SHARED(cap, "captures/record3d-door-handle");
   std::size_t jpgs = 0;
