@@ -50,6 +50,15 @@ const std::map<std::string, Parser>& parsers() {
       auto img = image::decode_png_u8(bytes_of(b), n, default_limits());
       EXPECT_EQ(img.pixels.size(), std::size_t(img.width) * std::size_t(img.height));
     };
+    m["color_image"] = [](const std::string& b, const std::string& n) {
+      const bool jpeg = b.size() >= 3 && std::uint8_t(b[0]) == 0xFF && std::uint8_t(b[1]) == 0xD8 &&
+                        std::uint8_t(b[2]) == 0xFF;
+      for (int min_width : {0, 64}) {  // full size and DCT-scaled, as the fuzz target decodes
+        auto img = jpeg ? image::decode_jpeg_rgb8(bytes_of(b), n, default_limits(), min_width)
+                        : image::decode_png_rgb8(bytes_of(b), n, default_limits());
+        EXPECT_EQ(img.pixels.size(), std::size_t(img.width) * std::size_t(img.height));
+      }
+    };
     m["exr_depth"] = [](const std::string& b, const std::string& n) {
       auto img = image::decode_exr_depth(bytes_of(b), n, default_limits());
       EXPECT_EQ(img.pixels.size(), std::size_t(img.width) * std::size_t(img.height));
@@ -135,6 +144,7 @@ const std::map<std::string, Parser>& parsers() {
 std::string name_for(const std::string& target) {
   static const std::map<std::string, std::string> n = {
       {"png_depth", "fuzz/depth.png"},           {"png_confidence", "fuzz/confidence.png"},
+      {"color_image", "fuzz/color.jpg"},
       {"exr_depth", "fuzz/0.exr"},               {"stray_odometry", "fuzz/odometry.csv"},
       {"stray_camera_matrix", "fuzz/camera_matrix.csv"}, {"record3d_metadata", "fuzz/metadata.json"},
       {"seven_scenes_pose", "fuzz/frame-000000.pose.txt"}, {"seven_scenes_intrinsics", "fuzz/camera-intrinsics.txt"},
