@@ -73,20 +73,23 @@ std::size_t fill_unseen(const Mesh& m, std::vector<std::array<float, 3>>& rgb, s
       adj[pos[t[k]]++] = t[(k + 1) % 3];
       adj[pos[t[k]]++] = t[(k + 2) % 3];
     }
+  // The first ring: unseen vertices with a seen neighbour; each next ring: the unseen
+  // neighbours of the ring just coloured (a breadth-first front, so the work is linear in the
+  // mesh however deep the unseen parts are).
   std::size_t filled = 0;
-  std::vector<std::uint32_t> ring;
+  std::vector<std::uint8_t> queued(n, 0);
+  std::vector<std::uint32_t> ring, next;
+  for (std::uint32_t v = 0; v < n; ++v) {
+    if (known[v]) continue;
+    for (std::uint32_t e = start[v]; e < start[v + 1]; ++e)
+      if (known[adj[e]]) {
+        ring.push_back(v);
+        queued[v] = 1;
+        break;
+      }
+  }
   std::vector<std::array<float, 3>> value;
-  for (;;) {
-    ring.clear();
-    for (std::uint32_t v = 0; v < n; ++v) {
-      if (known[v]) continue;
-      for (std::uint32_t e = start[v]; e < start[v + 1]; ++e)
-        if (known[adj[e]]) {
-          ring.push_back(v);
-          break;
-        }
-    }
-    if (ring.empty()) return filled;
+  while (!ring.empty()) {
     value.assign(ring.size(), {0, 0, 0});
     for (std::size_t i = 0; i < ring.size(); ++i) {
       const std::uint32_t v = ring[i];
@@ -98,12 +101,23 @@ std::size_t fill_unseen(const Mesh& m, std::vector<std::array<float, 3>>& rgb, s
         }
       for (int c = 0; c < 3; ++c) value[i][c] /= count;
     }
+    next.clear();
     for (std::size_t i = 0; i < ring.size(); ++i) {
       rgb[ring[i]] = value[i];
       known[ring[i]] = 1;
     }
+    for (const std::uint32_t v : ring)
+      for (std::uint32_t e = start[v]; e < start[v + 1]; ++e) {
+        const std::uint32_t w = adj[e];
+        if (!known[w] && !queued[w]) {
+          queued[w] = 1;
+          next.push_back(w);
+        }
+      }
     filled += ring.size();
+    ring.swap(next);
   }
+  return filled;
 }
 
 }  // namespace
