@@ -42,7 +42,6 @@ struct JpegContext {
 struct ErrorMgr {
   jpeg_error_mgr pub;
   std::jmp_buf jump;
-  JpegContext* ctx;
   char text[JMSG_LENGTH_MAX];
 };
 
@@ -76,7 +75,6 @@ void decode_raw(JpegContext* c) {
   cinfo.err = jpeg_std_error(&err.pub);
   err.pub.error_exit = on_error_exit;
   err.pub.emit_message = on_emit_message;
-  err.ctx = c;
   err.text[0] = '\0';
   const int jumped = setjmp(err.jump);
   if (jumped) {
