@@ -1,13 +1,15 @@
 // CPU integration that touches only what a frame sees.
 //
 // Pass 1 walks the depth image: for every valid pixel the segment [d - mu, d + mu + behind]
-// along its ray (the truncation band and the occupied band behind it) is sampled (at most half a block apart) and the 8^3 blocks it passes through are
-// collected, each block once per frame (an atomic frame stamp per block). Pass 2 runs the
-// shared per-voxel update (core/tsdf_math.hpp) over the voxels of those blocks only, in
-// parallel over blocks. Each voxel is written by exactly one task and frames are applied in
-// order, so the result is identical for any thread count. Pass 3 carves, at block resolution,
-// the blocks that at least carve_frames frames have seen entirely empty (one frame is not
-// enough: a heavy-tailed depth that reads centimetres too far would carve the object's inside).
+// along its ray (the truncation band and the occupied band behind it) is sampled (at most
+// half a block apart) and the 8^3 blocks it passes through are collected, each block once per
+// frame (an atomic frame stamp per block). Pass 2 runs the shared per-voxel update
+// (core/tsdf_math.hpp) over the voxels of those blocks only, in parallel over blocks. Each
+// voxel is written by exactly one task and frames are applied in order, so the result is
+// identical for any thread count. Pass 3 carves, at block resolution, the blocks that at
+// least carve_frames frames have seen entirely empty (one frame is not enough: a heavy-tailed
+// depth that reads centimetres too far would carve the object's inside); it reads only the
+// frame and writes only the carving arrays, so it runs alongside pass 2.
 //
 // On x86-64 CPUs with AVX2 each pass also runs eight at a time in vector lanes (pixels in pass
 // 1, the voxels of a block row in pass 2, blocks in pass 3), with the shared functions' float
@@ -19,6 +21,7 @@
 #include <tbb/blocked_range.h>
 #include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_invoke.h>
 
 #if defined(__x86_64__)
 #include <immintrin.h>
@@ -44,7 +47,7 @@ struct BlockJob {
   const core::GridInCameraF* gc;
   const float* depth;
   const std::uint8_t* conf;   // or nullptr
-  const float* pixel_weight;  // conf as each pixel's confidence weight (nullptr without conf)
+  const float* depth_weight;  // with conf, per pixel (depth, weight), 0 for a depth out of range (AVX2), or nullptr
   const core::IntegrateParamsF* p;
   Voxel* vox;
   int nx, ny, nz;
@@ -63,80 +66,171 @@ struct BlockJob {
 
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
 #define SF_HAVE_AVX2_PATH 1
-/// A full row of 8 voxels (x0 .. x0 + 7 of the row whose camera point is rc) in AVX2 lanes:
-/// core::grid_voxel_in_camera, core::project_pixel and core::integrate_voxel_at with the same
-/// float operations in the same order (no FMA), so every voxel gets bitwise the value of the
-/// per-voxel functions (a test checks the block loop against them voxel for voxel). The
-/// lanes hold the voxels in the order 0 1 4 5 2 3 6 7: what one shuffle of the row's
-/// (tsdf, weight) pairs gives and one unpack undoes.
-__attribute__((target("avx2"))) std::size_t update_row_avx2(Voxel* row, const float* rc, int x0, const BlockJob& j) {
+/// The lanes of update_rows_avx2 hold the voxels of a row in the order 0 1 4 5 2 3 6 7: what
+/// one shuffle of the row's (tsdf, weight) pairs gives and one unpack undoes.
+#define SF_ROW_LANES 0, 1, 4, 5, 2, 3, 6, 7
+
+/// What every row of a block shares in update_rows_avx2: the frame's constants in lanes, and
+/// the lanes' x * a0 (the block's voxel columns, x0 + lane order, times the grid's x axis in
+/// camera space), computed once per block.
+struct RowLanes {
+  __m256 xa[3];
+  __m256 fx, fy, cx, cy, Wf, Hf;
+  __m256i W;
+  __m256 min_d, max_d, conf2, neg_trunc, neg_band_end, behind_weight, inv_trunc, max_weight, behind_max_weight;
+};
+
+__attribute__((target("avx2"))) inline RowLanes row_lanes(const BlockJob& j, int x0) {
   const core::CameraF& cam = *j.cam;
-  const core::GridInCameraF& gc = *j.gc;
   const core::IntegrateParamsF& p = *j.p;
-  const __m256 x = _mm256_cvtepi32_ps(_mm256_add_epi32(_mm256_set1_epi32(x0), _mm256_setr_epi32(0, 1, 4, 5, 2, 3, 6, 7)));
-  const __m256 xc = _mm256_add_ps(_mm256_set1_ps(rc[0]), _mm256_mul_ps(x, _mm256_set1_ps(gc.a0[0])));
-  const __m256 yc = _mm256_add_ps(_mm256_set1_ps(rc[1]), _mm256_mul_ps(x, _mm256_set1_ps(gc.a0[1])));
-  const __m256 zc = _mm256_add_ps(_mm256_set1_ps(rc[2]), _mm256_mul_ps(x, _mm256_set1_ps(gc.a0[2])));
-  // project_pixel: the nearest pixel, (-1, -1) behind the camera or left of / above the image,
-  // clamped to (width, height) beyond it.
-  const __m256 inv_z = _mm256_div_ps(_mm256_set1_ps(1.0f), zc);
+  RowLanes L;
+  const __m256 x = _mm256_cvtepi32_ps(_mm256_add_epi32(_mm256_set1_epi32(x0), _mm256_setr_epi32(SF_ROW_LANES)));
+  for (int k = 0; k < 3; ++k) L.xa[k] = _mm256_mul_ps(x, _mm256_set1_ps(j.gc->a0[k]));
+  L.fx = _mm256_set1_ps(cam.fx);
+  L.fy = _mm256_set1_ps(cam.fy);
+  L.cx = _mm256_set1_ps(cam.cx);
+  L.cy = _mm256_set1_ps(cam.cy);
+  L.Wf = _mm256_set1_ps(float(cam.width));
+  L.Hf = _mm256_set1_ps(float(cam.height));
+  L.W = _mm256_set1_epi32(cam.width);
+  L.min_d = _mm256_set1_ps(p.min_depth_m);
+  L.max_d = _mm256_set1_ps(p.max_depth_m);
+  L.conf2 = _mm256_set1_ps(p.conf_weight[2]);
+  L.neg_trunc = _mm256_set1_ps(-p.trunc_m);
+  L.neg_band_end = _mm256_set1_ps(-p.trunc_m - p.behind_m);
+  L.behind_weight = _mm256_set1_ps(p.behind_weight);
+  L.inv_trunc = _mm256_set1_ps(p.inv_trunc);
+  L.max_weight = _mm256_set1_ps(p.max_weight);
+  L.behind_max_weight = _mm256_set1_ps(p.behind_max_weight);
+  return L;
+}
+
+/// N full rows of 8 voxels (x0 .. x0 + 7 of the rows whose camera points are rc[r]) in AVX2
+/// lanes: core::grid_voxel_in_camera, core::project_pixel and core::integrate_voxel_at with
+/// the same float operations in the same order (no FMA), so every voxel gets bitwise the value
+/// of the per-voxel functions (a test checks the block loop against them voxel for voxel).
+/// The rows' steps are interleaved so that their independent latency chains (a division, a
+/// gather, a division) overlap. Voxels not updated are stored back unchanged rather than
+/// branched around: which rows have none follows the surface and would be mispredicted.
+/// kPairs (frames with confidence): each pixel's depth and weight are gathered as one pair
+/// from j.depth_weight; otherwise the depth alone, every pixel weighing conf_weight[2].
+template <int N, bool kPairs>
+__attribute__((target("avx2"), always_inline)) inline std::size_t update_rows_avx2(Voxel* const* row,
+                                                                                 const float (*rc)[3],
+                                                                                 const BlockJob& j,
+                                                                                 const RowLanes& L) {
+  const core::IntegrateParamsF& p = *j.p;
   const __m256 half = _mm256_set1_ps(0.5f), zero = _mm256_setzero_ps(), minus1 = _mm256_set1_ps(-1.0f);
-  const __m256 ru = _mm256_add_ps(
-      _mm256_add_ps(_mm256_mul_ps(_mm256_mul_ps(_mm256_set1_ps(cam.fx), xc), inv_z), _mm256_set1_ps(cam.cx)), half);
-  const __m256 rv = _mm256_add_ps(
-      _mm256_add_ps(_mm256_mul_ps(_mm256_mul_ps(_mm256_set1_ps(cam.fy), yc), inv_z), _mm256_set1_ps(cam.cy)), half);
-  const __m256 front = _mm256_and_ps(_mm256_cmp_ps(zc, zero, _CMP_GT_OQ),
-                                     _mm256_and_ps(_mm256_cmp_ps(ru, zero, _CMP_GE_OQ), _mm256_cmp_ps(rv, zero, _CMP_GE_OQ)));
-  __m256 cu = _mm256_blendv_ps(minus1, ru, front), cv = _mm256_blendv_ps(minus1, rv, front);
-  const __m256 Wf = _mm256_set1_ps(float(cam.width)), Hf = _mm256_set1_ps(float(cam.height));
-  cu = _mm256_blendv_ps(Wf, cu, _mm256_cmp_ps(cu, Wf, _CMP_LT_OQ));
-  cv = _mm256_blendv_ps(Hf, cv, _mm256_cmp_ps(cv, Hf, _CMP_LT_OQ));
-  const __m256i u = _mm256_cvttps_epi32(cu), v = _mm256_cvttps_epi32(cv);
-  // in_image: 0 <= u < width and 0 <= v < height.
-  const __m256i in = _mm256_and_si256(
-      _mm256_and_si256(_mm256_cmpgt_epi32(u, _mm256_set1_epi32(-1)), _mm256_cmpgt_epi32(v, _mm256_set1_epi32(-1))),
-      _mm256_and_si256(_mm256_cmpgt_epi32(_mm256_set1_epi32(cam.width), u),
-                       _mm256_cmpgt_epi32(_mm256_set1_epi32(cam.height), v)));
-  if (_mm256_testz_si256(in, in)) return 0;
-  // Pixel index, 0 (a valid pixel, its value unused) where the voxel is outside the image.
-  const __m256i q = _mm256_and_si256(_mm256_add_epi32(_mm256_mullo_epi32(v, _mm256_set1_epi32(cam.width)), u), in);
-  const __m256 d = _mm256_i32gather_ps(j.depth, q, 4);
-  const __m256 w_pix = j.pixel_weight ? _mm256_i32gather_ps(j.pixel_weight, q, 4) : _mm256_set1_ps(p.conf_weight[2]);
-  const __m256 sdf = _mm256_sub_ps(d, zc);
-  const __m256 behind = _mm256_cmp_ps(sdf, _mm256_set1_ps(-p.trunc_m), _CMP_LT_OQ);
-  const __m256 w = _mm256_blendv_ps(w_pix, _mm256_mul_ps(w_pix, _mm256_set1_ps(p.behind_weight)), behind);
-  __m256 ok = _mm256_and_ps(_mm256_castsi256_ps(in),
-                            _mm256_and_ps(_mm256_cmp_ps(d, _mm256_set1_ps(p.min_depth_m), _CMP_GE_OQ),
-                                          _mm256_cmp_ps(d, _mm256_set1_ps(p.max_depth_m), _CMP_LE_OQ)));
-  ok = _mm256_andnot_ps(_mm256_andnot_ps(_mm256_cmp_ps(sdf, _mm256_set1_ps(-p.trunc_m - p.behind_m), _CMP_GE_OQ),
-                                         behind),
-                        ok);  // behind the band and beyond the occupied band: skipped
-  ok = _mm256_and_ps(ok, _mm256_cmp_ps(w, _mm256_setzero_ps(), _CMP_GT_OQ));
-  const int mask = _mm256_movemask_ps(ok);
-  if (mask == 0) return 0;
-  // tsdf_update: clamp(sdf / mu, -1, 1) (min/max give the ternaries' values for every
-  // number; NaN lanes are never kept), the weighted average, the capped weight.
-  const __m256 a = _mm256_loadu_ps(&row[0].tsdf), b = _mm256_loadu_ps(&row[4].tsdf);
-  const __m256 t = _mm256_shuffle_ps(a, b, _MM_SHUFFLE(2, 0, 2, 0));
-  const __m256 W = _mm256_shuffle_ps(a, b, _MM_SHUFFLE(3, 1, 3, 1));
-  const __m256 dn = _mm256_min_ps(_mm256_max_ps(_mm256_mul_ps(sdf, _mm256_set1_ps(p.inv_trunc)), _mm256_set1_ps(-1.0f)),
-                                  _mm256_set1_ps(1.0f));
-  const __m256 Wn = _mm256_add_ps(W, w);
-  const __m256 tn = _mm256_div_ps(_mm256_add_ps(_mm256_mul_ps(W, t), _mm256_mul_ps(w, dn)), Wn);
-  __m256 wn = _mm256_min_ps(Wn, _mm256_set1_ps(p.max_weight));
-  // core::band_capped_weight in the band's lanes (those not seen free unless behind_limit_free):
-  // min(wn, W > limit ? W : limit).
-  if (p.behind_max_weight > 0.0f) {
-    __m256 capped = behind;
-    if (!p.behind_limit_free)
-      capped = _mm256_andnot_ps(_mm256_and_ps(_mm256_cmp_ps(W, zero, _CMP_GT_OQ), _mm256_cmp_ps(t, zero, _CMP_GT_OQ)),
-                                capped);
-    wn = _mm256_blendv_ps(wn, _mm256_min_ps(wn, _mm256_max_ps(W, _mm256_set1_ps(p.behind_max_weight))), capped);
+  __m256 zc[N], d[N], w_pix[N];
+  __m256i in[N];
+  bool any_in = false;
+  for (int r = 0; r < N; ++r) {
+    const __m256 xc = _mm256_add_ps(_mm256_set1_ps(rc[r][0]), L.xa[0]);
+    const __m256 yc = _mm256_add_ps(_mm256_set1_ps(rc[r][1]), L.xa[1]);
+    zc[r] = _mm256_add_ps(_mm256_set1_ps(rc[r][2]), L.xa[2]);
+    // project_pixel then in_image: the pixel is (trunc(ru), trunc(rv)) of the rounded
+    // projection, in the image iff the voxel is in front of the camera and 0 <= ru < width,
+    // 0 <= rv < height (for ru >= 0, trunc(ru) < width iff ru < width; NaN compares false).
+    // project_pixel's clamped values for the other voxels are never used.
+    const __m256 inv_z = _mm256_div_ps(_mm256_set1_ps(1.0f), zc[r]);
+    const __m256 ru = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(_mm256_mul_ps(L.fx, xc), inv_z), L.cx), half);
+    const __m256 rv = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(_mm256_mul_ps(L.fy, yc), inv_z), L.cy), half);
+    const __m256 in_f = _mm256_and_ps(
+        _mm256_and_ps(_mm256_cmp_ps(zc[r], zero, _CMP_GT_OQ),
+                      _mm256_and_ps(_mm256_cmp_ps(ru, zero, _CMP_GE_OQ), _mm256_cmp_ps(rv, zero, _CMP_GE_OQ))),
+        _mm256_and_ps(_mm256_cmp_ps(ru, L.Wf, _CMP_LT_OQ), _mm256_cmp_ps(rv, L.Hf, _CMP_LT_OQ)));
+    in[r] = _mm256_castps_si256(in_f);
+    const __m256i u = _mm256_cvttps_epi32(ru), v = _mm256_cvttps_epi32(rv);
+    any_in = any_in || !_mm256_testz_si256(in[r], in[r]);
+    // Pixel index, 0 (a valid pixel, its value unused) where the voxel is outside the image.
+    const __m256i q = _mm256_and_si256(_mm256_add_epi32(_mm256_mullo_epi32(v, L.W), u), in[r]);
+    if (kPairs) {
+      // Lanes 0 1 4 5 and 2 3 6 7 in one gather of (depth, weight) pairs each: one shuffle
+      // then puts the depths, another the weights, back in lane order. (The masked form, all
+      // lanes on: the plain one starts from an undefined register, which GCC 12 warns about.)
+      const __m256i qp = _mm256_permutevar8x32_epi32(q, _mm256_setr_epi32(SF_ROW_LANES));
+      const double* dw = reinterpret_cast<const double*>(j.depth_weight);
+      const __m256d all = _mm256_castsi256_pd(_mm256_set1_epi32(-1)), none = _mm256_setzero_pd();
+      const __m256 A = _mm256_castpd_ps(_mm256_mask_i32gather_pd(none, dw, _mm256_castsi256_si128(qp), all, 8));
+      const __m256 B = _mm256_castpd_ps(_mm256_mask_i32gather_pd(none, dw, _mm256_extracti128_si256(qp, 1), all, 8));
+      d[r] = _mm256_shuffle_ps(A, B, _MM_SHUFFLE(2, 0, 2, 0));
+      w_pix[r] = _mm256_shuffle_ps(A, B, _MM_SHUFFLE(3, 1, 3, 1));
+    } else {
+      d[r] = _mm256_i32gather_ps(j.depth, q, 4);
+      w_pix[r] = L.conf2;
+      // integrate_voxel_at's depth range test (with pairs it is in the weight).
+      in[r] = _mm256_and_si256(in[r], _mm256_castps_si256(_mm256_and_ps(_mm256_cmp_ps(d[r], L.min_d, _CMP_GE_OQ),
+                                                                         _mm256_cmp_ps(d[r], L.max_d, _CMP_LE_OQ))));
+    }
   }
-  const __m256 t2 = _mm256_blendv_ps(t, tn, ok), W2 = _mm256_blendv_ps(W, wn, ok);
-  _mm256_storeu_ps(&row[0].tsdf, _mm256_unpacklo_ps(t2, W2));
-  _mm256_storeu_ps(&row[4].tsdf, _mm256_unpackhi_ps(t2, W2));
-  return std::size_t(__builtin_popcount(unsigned(mask)));
+  if (!any_in) return 0;
+  std::size_t n_up = 0;
+  for (int r = 0; r < N; ++r) {
+    const __m256 sdf = _mm256_sub_ps(d[r], zc[r]);
+    const __m256 behind = _mm256_cmp_ps(sdf, L.neg_trunc, _CMP_LT_OQ);
+    const __m256 w = _mm256_blendv_ps(w_pix[r], _mm256_mul_ps(w_pix[r], L.behind_weight), behind);
+    __m256 ok = _mm256_castsi256_ps(in[r]);
+    ok = _mm256_andnot_ps(_mm256_andnot_ps(_mm256_cmp_ps(sdf, L.neg_band_end, _CMP_GE_OQ), behind),
+                          ok);  // behind the band and beyond the occupied band: skipped
+    ok = _mm256_and_ps(ok, _mm256_cmp_ps(w, _mm256_setzero_ps(), _CMP_GT_OQ));
+    // tsdf_update: clamp(sdf / mu, -1, 1) (min/max give the ternaries' values for every
+    // number; NaN lanes are never kept), the weighted average, the capped weight.
+    const __m256 a = _mm256_loadu_ps(&row[r][0].tsdf), b = _mm256_loadu_ps(&row[r][4].tsdf);
+    const __m256 t = _mm256_shuffle_ps(a, b, _MM_SHUFFLE(2, 0, 2, 0));
+    const __m256 W = _mm256_shuffle_ps(a, b, _MM_SHUFFLE(3, 1, 3, 1));
+    const __m256 dn = _mm256_min_ps(_mm256_max_ps(_mm256_mul_ps(sdf, L.inv_trunc), minus1), _mm256_set1_ps(1.0f));
+    const __m256 Wn = _mm256_add_ps(W, w);
+    const __m256 tn = _mm256_div_ps(_mm256_add_ps(_mm256_mul_ps(W, t), _mm256_mul_ps(w, dn)), Wn);
+    __m256 wn = _mm256_min_ps(Wn, L.max_weight);
+    // core::band_capped_weight in the band's lanes (those not seen free unless
+    // behind_limit_free): min(wn, W > limit ? W : limit).
+    if (p.behind_max_weight > 0.0f) {
+      __m256 capped = behind;
+      if (!p.behind_limit_free)
+        capped = _mm256_andnot_ps(_mm256_and_ps(_mm256_cmp_ps(W, zero, _CMP_GT_OQ), _mm256_cmp_ps(t, zero, _CMP_GT_OQ)),
+                                  capped);
+      wn = _mm256_blendv_ps(wn, _mm256_min_ps(wn, _mm256_max_ps(W, L.behind_max_weight)), capped);
+    }
+    // The lanes not updated keep their bits (blendv copies them, NaN included).
+    const __m256 t2 = _mm256_blendv_ps(t, tn, ok), W2 = _mm256_blendv_ps(W, wn, ok);
+    _mm256_storeu_ps(&row[r][0].tsdf, _mm256_unpacklo_ps(t2, W2));
+    _mm256_storeu_ps(&row[r][4].tsdf, _mm256_unpackhi_ps(t2, W2));
+    n_up += std::size_t(__builtin_popcount(unsigned(_mm256_movemask_ps(ok))));
+  }
+  return n_up;
+}
+
+/// Pass 2 for a block whose rows are full (8 voxels from x0; the grid's last blocks along x
+/// may not be, and take the portable loop), two rows at a time in AVX2 lanes. Returns the
+/// number of voxels updated.
+template <bool kPairs>
+__attribute__((target("avx2"))) std::size_t update_full_block_avx2(const BlockJob& j, int x0, int y0, int z0, int y1,
+                                                                   int z1) {
+  const RowLanes L = row_lanes(j, x0);
+  std::size_t n_up = 0;
+  constexpr int kPair = 2;
+  for (int z = z0; z < z1; ++z) {
+    int y = y0;
+    auto rows_at = [&](int n, Voxel** row, float (*rc)[3]) {
+      for (int r = 0; r < n; ++r) {
+        row[r] = j.vox + (std::size_t(x0) + std::size_t(j.nx) * (std::size_t(y + r) + std::size_t(j.ny) * z));
+        core::grid_row_in_camera(*j.gc, y + r, z, rc[r]);
+      }
+    };
+    for (; y + kPair <= y1; y += kPair) {
+      Voxel* row[kPair];
+      float rc[kPair][3];
+      rows_at(kPair, row, rc);
+      n_up += update_rows_avx2<kPair, kPairs>(row, rc, j, L);
+    }
+    for (; y < y1; ++y) {
+      Voxel* row[1];
+      float rc[1][3];
+      rows_at(1, row, rc);
+      n_up += update_rows_avx2<1, kPairs>(row, rc, j, L);
+    }
+  }
+  return n_up;
 }
 
 /// Pass 1 for 8 pixels of a row (u0 .. u0 + 7) in AVX2 lanes: the block of every sample of
@@ -255,18 +349,19 @@ std::size_t update_block(const BlockJob& j, std::uint32_t b, bool avx2) {
   int x0, y0, z0, x1, y1, z1;
   j.extent(b, x0, y0, z0, x1, y1, z1);
   const int n = x1 - x0;
+#ifdef SF_HAVE_AVX2_PATH
+  if (avx2 && n == kBlockSide)
+    return j.depth_weight ? update_full_block_avx2<true>(j, x0, y0, z0, y1, z1)
+                          : update_full_block_avx2<false>(j, x0, y0, z0, y1, z1);
+#else
+  (void)avx2;
+#endif
   std::size_t n_up = 0;
   for (int z = z0; z < z1; ++z)
     for (int y = y0; y < y1; ++y) {
       Voxel* row = j.vox + (std::size_t(x0) + std::size_t(j.nx) * (std::size_t(y) + std::size_t(j.ny) * z));
       float rc[3];
       core::grid_row_in_camera(gc, y, z, rc);
-#ifdef SF_HAVE_AVX2_PATH
-      if (avx2 && n == kBlockSide) {
-        n_up += update_row_avx2(row, rc, x0, j);
-        continue;
-      }
-#endif
       int pu[kBlockSide], pv[kBlockSide];
       float pz[kBlockSide];
       for (int i = 0; i < kBlockSide; ++i) {
@@ -339,21 +434,31 @@ class CpuIntegrator final : public Integrator {
     rx_.resize(std::size_t(frame.width));
     for (int u = 0; u < frame.width; ++u) rx_[std::size_t(u)] = (float(u) - cam.cx) / cam.fx;
     const float* rx_of = rx_.data();
-    // Each pixel's confidence weight as a float, for the AVX2 passes (gathered like the depth).
-    const float* pixel_weight = nullptr;
+    // With confidence, for the AVX2 passes, per pixel: its confidence weight as a float (pass 1
+    // reads eight at a time) and its (depth, weight) pair with the weight 0 where
+    // integrate_voxel_at would reject the depth (pass 2 gathers the pairs). Each pass-1 task
+    // fills its own rows.
     const bool avx2 = use_avx2();
-    if (conf && avx2) {
+    const bool pairs = avx2 && conf;
+    if (pairs) {
       weights_.resize(frame.depth_m.size());
-      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, weights_.size(), 16384),
-                        [&](const tbb::blocked_range<std::size_t>& r) {
-        for (std::size_t q = r.begin(); q < r.end(); ++q) weights_[q] = pf_.conf_weight[conf[q] > 2 ? 2 : conf[q]];
-      });
-      pixel_weight = weights_.data();
+      depth_weight_.resize(2 * frame.depth_m.size());
     }
+    const float* pixel_weight = pairs ? weights_.data() : nullptr;
+    auto fill_pixel_rows = [&](int v0, int v1) {
+      for (std::size_t q = std::size_t(v0) * frame.width; q < std::size_t(v1) * frame.width; ++q) {
+        const float w = pf_.conf_weight[conf[q] > 2 ? 2 : conf[q]];
+        const float d = depth[q];
+        weights_[q] = w;
+        depth_weight_[2 * q] = d;
+        depth_weight_[2 * q + 1] = d >= pf_.min_depth_m && d <= pf_.max_depth_m ? w : 0.0f;
+      }
+    };
     const bool lanes_ok = avx2 && samples <= kMaxLaneSamples && volume_.geometry().block_count() < (std::size_t(1) << 31);
     std::atomic<std::uint32_t>* stamps = stamps_.data();
     tbb::enumerable_thread_specific<std::vector<std::uint32_t>> lists;
     tbb::parallel_for(tbb::blocked_range<int>(0, frame.height, 8), [&](const tbb::blocked_range<int>& r) {
+      if (pairs) fill_pixel_rows(r.begin(), r.end());
       auto& local = lists.local();
       // Neighbouring pixels' s-th samples mostly fall in the same block: remembering the block
       // of each sample index skips the stamp check (a load from a random cache line) for them.
@@ -418,49 +523,56 @@ class CpuIntegrator final : public Integrator {
     const VolumeGeometry& g = volume_.geometry();
     const int nbx = g.bx(), nby = g.by();
     const core::GridInCameraF gc = grid_in_camera(g, frame);
-    const BlockJob job{&cam, &gc, depth, conf, pixel_weight, &pf_, volume_.data(), g.nx, g.ny, g.nz, nbx, nby};
+    const BlockJob job{&cam, &gc, depth, conf, pairs ? depth_weight_.data() : nullptr, &pf_, volume_.data(), g.nx, g.ny, g.nz, nbx, nby};
     auto& touched = volume_.touched_blocks();
     std::atomic<std::size_t> updated{0};
-    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, blocks_.size(), 4),
-                      [&](const tbb::blocked_range<std::size_t>& r) {
-      std::size_t n_up = 0;
-      for (std::size_t i = r.begin(); i < r.end(); ++i) {
-        const std::uint32_t b = blocks_[i];
-        touched[b] = 1;
-        if (i + 1 < r.end()) prefetch_block(job, blocks_[i + 1]);
-        n_up += update_block(job, b, avx2);
-      }
-      updated.fetch_add(n_up, std::memory_order_relaxed);
-    });
-    // Pass 3: space carving at block resolution (blocks this frame saw entirely empty).
-    const core::DepthPyramidView pyr = build_depth_pyramid(frame, pf_, pyramid_);
+    auto pass2 = [&] {
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, blocks_.size(), 4),
+                        [&](const tbb::blocked_range<std::size_t>& r) {
+        std::size_t n_up = 0;
+        for (std::size_t i = r.begin(); i < r.end(); ++i) {
+          const std::uint32_t b = blocks_[i];
+          touched[b] = 1;
+          if (i + 1 < r.end()) prefetch_block(job, blocks_[i + 1]);
+          n_up += update_block(job, b, avx2);
+        }
+        updated.fetch_add(n_up, std::memory_order_relaxed);
+      });
+    };
+    // Pass 3: space carving at block resolution (blocks this frame saw entirely empty). It
+    // reads only the frame and writes only the carving arrays, so it runs alongside pass 2
+    // (its serial depth pyramid too) instead of after it.
     auto& free_blocks = volume_.free_blocks();
     const int nbz = g.bz();
-    tbb::parallel_for(tbb::blocked_range<int>(0, nbz), [&](const tbb::blocked_range<int>& r) {
-      for (int bz = r.begin(); bz < r.end(); ++bz)
-        for (int by = 0; by < nby; ++by) {
-          const std::size_t row = std::size_t(nbx) * (std::size_t(by) + std::size_t(nby) * bz);
-          int bx = 0;
+    auto pass3 = [&] {
+      const core::DepthPyramidView pyr = build_depth_pyramid(frame, pf_, pyramid_);
+      tbb::parallel_for(tbb::blocked_range<int>(0, nbz), [&](const tbb::blocked_range<int>& r) {
+        for (int bz = r.begin(); bz < r.end(); ++bz)
+          for (int by = 0; by < nby; ++by) {
+            const std::size_t row = std::size_t(nbx) * (std::size_t(by) + std::size_t(nby) * bz);
+            int bx = 0;
 #ifdef SF_HAVE_AVX2_PATH
-          // Eight blocks' views at a time in AVX2 lanes, then the pyramid test per block.
-          if (avx2)
-            for (; bx + 8 <= nbx; bx += 8) {
-              core::BlockView bv[8];
-              const int in_front = block_views_avx2(grid_, cam, pf_, bx, by, bz, bv);
-              for (int i = 0; i < 8; ++i) {
-                const std::size_t b = row + std::size_t(bx + i);
-                if ((in_front >> i & 1) && !free_blocks[b] && core::block_view_empty(bv[i], cam, pyr, pf_))
-                  free_blocks[b] = core::count_empty_view(empty_count_[b], pf_);
+            // Eight blocks' views at a time in AVX2 lanes, then the pyramid test per block.
+            if (avx2)
+              for (; bx + 8 <= nbx; bx += 8) {
+                core::BlockView bv[8];
+                const int in_front = block_views_avx2(grid_, cam, pf_, bx, by, bz, bv);
+                for (int i = 0; i < 8; ++i) {
+                  const std::size_t b = row + std::size_t(bx + i);
+                  if ((in_front >> i & 1) && !free_blocks[b] && core::block_view_empty(bv[i], cam, pyr, pf_))
+                    free_blocks[b] = core::count_empty_view(empty_count_[b], pf_);
+                }
               }
-            }
 #endif
-          for (; bx < nbx; ++bx) {
-            const std::size_t b = row + std::size_t(bx);
-            if (!free_blocks[b] && core::block_seen_empty(grid_, cam, pyr, pf_, bx, by, bz))
-              free_blocks[b] = core::count_empty_view(empty_count_[b], pf_);
+            for (; bx < nbx; ++bx) {
+              const std::size_t b = row + std::size_t(bx);
+              if (!free_blocks[b] && core::block_seen_empty(grid_, cam, pyr, pf_, bx, by, bz))
+                free_blocks[b] = core::count_empty_view(empty_count_[b], pf_);
+            }
           }
-        }
-    });
+      });
+    };
+    tbb::parallel_invoke(pass2, pass3);
     total_ += updated.load();
     return updated.load();
   }
@@ -481,6 +593,7 @@ class CpuIntegrator final : public Integrator {
   std::vector<float> pyramid_;
   std::vector<float> rx_;  // per image column
   std::vector<float> weights_;  // per pixel: its confidence weight (frames with confidence)
+  std::vector<float> depth_weight_;  // per pixel: its depth and weight, 0 out of range (frames with confidence)
   std::uint32_t frame_counter_ = 0;
   std::size_t total_ = 0;
 };

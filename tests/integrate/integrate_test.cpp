@@ -416,8 +416,8 @@ auto uniform01(std::uint32_t seed) {
   };
 }
 
-/// Three tilted, noisy depth maps with holes and NaNs and mixed confidence (the last frame
-/// without), seen from rotated cameras off the axis, 24 pixels wide (three groups of eight
+/// Three tilted, noisy depth maps with holes, NaNs, depths beyond the range and mixed
+/// confidence (the last frame without), seen from rotated cameras off the axis, 24 pixels wide (three groups of eight
 /// AVX2 lanes), for the oracle tests below.
 std::vector<Frame> oracle_frames() {
   auto next = uniform01(12345);
@@ -432,6 +432,7 @@ std::vector<Frame> oracle_frames() {
         const float r = next();
         if (r < 0.03f) d = 0.0f;
         else if (r < 0.05f) d = std::nanf("");
+        else if (r < 0.07f) d = 9.0f;  // beyond max_depth
         f.confidence[std::size_t(v) * f.width + u] = std::uint8_t(next() * 3.0f);
       }
     const double a = 0.3 + 0.05 * k;  // a turn about y, and the camera moved off the axis
