@@ -233,6 +233,31 @@ __attribute__((target("avx2"))) std::size_t update_full_block_avx2(const BlockJo
   return n_up;
 }
 
+/// The per-pixel arrays of a frame with confidence for pixels [0, n) of a row, eight at a time
+/// (the rest is left to the caller): each pixel's confidence weight conf_weight[min(conf, 2)]
+/// into w, and (depth, weight) pairs into dw with the weight 0 where the depth is outside
+/// [min_depth, max_depth] (NaN included). Returns the number of pixels done.
+__attribute__((target("avx2"))) int pixel_weights_avx2(const std::uint8_t* conf, const float* depth, int n,
+                                                       const core::IntegrateParamsF& p, float* w, float* dw) {
+  const __m256 table = _mm256_setr_ps(p.conf_weight[0], p.conf_weight[1], p.conf_weight[2], p.conf_weight[2],
+                                      p.conf_weight[2], p.conf_weight[2], p.conf_weight[2], p.conf_weight[2]);
+  const __m256 lo_d = _mm256_set1_ps(p.min_depth_m), hi_d = _mm256_set1_ps(p.max_depth_m);
+  int u = 0;
+  for (; u + 8 <= n; u += 8) {
+    const __m128i c8 = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(conf + u));
+    const __m256i c = _mm256_min_epu32(_mm256_cvtepu8_epi32(c8), _mm256_set1_epi32(2));
+    const __m256 wt = _mm256_permutevar8x32_ps(table, c);
+    const __m256 d = _mm256_loadu_ps(depth + u);
+    const __m256 in = _mm256_and_ps(_mm256_cmp_ps(d, lo_d, _CMP_GE_OQ), _mm256_cmp_ps(d, hi_d, _CMP_LE_OQ));
+    const __m256 wz = _mm256_and_ps(wt, in);
+    _mm256_storeu_ps(w + u, wt);
+    const __m256 a = _mm256_unpacklo_ps(d, wz), b = _mm256_unpackhi_ps(d, wz);  // pixels 0 1 4 5 / 2 3 6 7
+    _mm256_storeu_ps(dw + 2 * u, _mm256_permute2f128_ps(a, b, 0x20));
+    _mm256_storeu_ps(dw + 2 * u + 8, _mm256_permute2f128_ps(a, b, 0x31));
+  }
+  return u;
+}
+
 /// Pass 1 for 8 pixels of a row (u0 .. u0 + 7) in AVX2 lanes: the block of every sample of
 /// each pixel's segment, as core::block_on_ray computes it (the same float operations, no
 /// FMA), into blocks[s][lane], for `samples` <= kMaxLaneSamples; fresh[s] has a bit for each
@@ -380,16 +405,15 @@ std::size_t update_block(const BlockJob& j, std::uint32_t b, bool avx2) {
 }
 
 /// Asks for the voxels of block b (its 64 row pieces, spread over 8 planes of the grid) ahead
-/// of its update: no hardware prefetcher guesses that pattern.
+/// of its update: no hardware prefetcher guesses that pattern. A row piece is one cache line:
+/// the voxel array is 64-byte aligned and a piece's 8 voxels of 8 bytes start at a multiple of 8.
 void prefetch_block(const BlockJob& j, std::uint32_t b) {
+  static_assert(sizeof(Voxel) * kBlockSide == 64);
   int x0, y0, z0, x1, y1, z1;
   j.extent(b, x0, y0, z0, x1, y1, z1);
   for (int z = z0; z < z1; ++z)
-    for (int y = y0; y < y1; ++y) {
-      const Voxel* row = j.vox + (std::size_t(j.nx) * (std::size_t(y) + std::size_t(j.ny) * z));
-      __builtin_prefetch(row + x0, 1);
-      __builtin_prefetch(row + x1 - 1, 1);
-    }
+    for (int y = y0; y < y1; ++y)
+      __builtin_prefetch(j.vox + (std::size_t(x0) + std::size_t(j.nx) * (std::size_t(y) + std::size_t(j.ny) * z)), 1);
 }
 
 /// Whether this CPU runs the AVX2 lanes of the three passes (checked once). SCANFORGE_NO_AVX2=1
@@ -446,12 +470,21 @@ class CpuIntegrator final : public Integrator {
     }
     const float* pixel_weight = pairs ? weights_.data() : nullptr;
     auto fill_pixel_rows = [&](int v0, int v1) {
-      for (std::size_t q = std::size_t(v0) * frame.width; q < std::size_t(v1) * frame.width; ++q) {
-        const float w = pf_.conf_weight[conf[q] > 2 ? 2 : conf[q]];
-        const float d = depth[q];
-        weights_[q] = w;
-        depth_weight_[2 * q] = d;
-        depth_weight_[2 * q + 1] = d >= pf_.min_depth_m && d <= pf_.max_depth_m ? w : 0.0f;
+      for (int v = v0; v < v1; ++v) {
+        const std::size_t row = std::size_t(v) * frame.width;
+        int u = 0;
+#ifdef SF_HAVE_AVX2_PATH
+        u = pixel_weights_avx2(conf + row, depth + row, frame.width, pf_, weights_.data() + row,
+                               depth_weight_.data() + 2 * row);
+#endif
+        for (; u < frame.width; ++u) {  // the row's last width % 8 pixels
+          const std::size_t q = row + std::size_t(u);
+          const float w = pf_.conf_weight[conf[q] > 2 ? 2 : conf[q]];
+          const float d = depth[q];
+          weights_[q] = w;
+          depth_weight_[2 * q] = d;
+          depth_weight_[2 * q + 1] = d >= pf_.min_depth_m && d <= pf_.max_depth_m ? w : 0.0f;
+        }
       }
     };
     const bool lanes_ok = avx2 && samples <= kMaxLaneSamples && volume_.geometry().block_count() < (std::size_t(1) << 31);
@@ -515,9 +548,20 @@ class CpuIntegrator final : public Integrator {
         }
       }
     });
+    // The frame's blocks in ascending order (memory order, for pass 2's prefetching; the
+    // result does not depend on it): read off the stamps where the grid is small against the
+    // list (a pass over 4 bytes per block costs less than sorting), else the lists sorted.
+    std::size_t listed = 0;
+    for (const auto& l : lists) listed += l.size();
     blocks_.clear();
-    for (auto& l : lists) blocks_.insert(blocks_.end(), l.begin(), l.end());
-    std::sort(blocks_.begin(), blocks_.end());
+    if (stamps_.size() <= 16 * listed) {
+      blocks_.reserve(listed);
+      for (std::size_t b = 0; b < stamps_.size(); ++b)
+        if (stamps[b].load(std::memory_order_relaxed) == stamp) blocks_.push_back(std::uint32_t(b));
+    } else {
+      for (auto& l : lists) blocks_.insert(blocks_.end(), l.begin(), l.end());
+      std::sort(blocks_.begin(), blocks_.end());
+    }
 
     // Pass 2: the per-voxel update over the collected blocks.
     const VolumeGeometry& g = volume_.geometry();

@@ -416,23 +416,27 @@ auto uniform01(std::uint32_t seed) {
   };
 }
 
-/// Three tilted, noisy depth maps with holes, NaNs, depths beyond the range and mixed
-/// confidence (the last frame without), seen from rotated cameras off the axis, 24 pixels wide (three groups of eight
-/// AVX2 lanes), for the oracle tests below.
+/// Four tilted, noisy depth maps with holes, NaNs, depths beyond the range and mixed
+/// confidence (the third frame without), seen from rotated cameras off the axis, 24 pixels
+/// wide (three groups of eight AVX2 lanes) but for the last, 21 wide (rows that end inside a
+/// group), for the oracle tests below.
 std::vector<Frame> oracle_frames() {
   auto next = uniform01(12345);
   std::vector<Frame> frames;
-  for (int k = 0; k < 3; ++k) {
-    Frame f = plane_frame(0.6f, 24, 18);  // a narrow view: touched blocks straddle its edges
+  for (int k = 0; k < 4; ++k) {
+    Frame f = plane_frame(0.6f, k == 3 ? 21 : 24, 18);  // a narrow view: touched blocks straddle its edges
     f.K.fx = f.K.fy = 120.0;
     for (int v = 0; v < f.height; ++v)
       for (int u = 0; u < f.width; ++u) {
         float& d = f.depth_m[std::size_t(v) * f.width + u];
         d = 0.2f + 0.004f * float(u) + 0.003f * float(v) + 0.01f * (next() - 0.5f);
         const float r = next();
-        if (r < 0.03f) d = 0.0f;
-        else if (r < 0.05f) d = std::nanf("");
-        else if (r < 0.07f) d = 9.0f;  // beyond max_depth
+        // The 21-wide frame's last five columns (past its two groups of eight AVX2 lanes) hold
+        // far more unusable depths.
+        const float bad = (f.width == 21 && u >= 16) ? 5.0f : 1.0f;
+        if (r < 0.03f * bad) d = 0.0f;
+        else if (r < 0.05f * bad) d = std::nanf("");
+        else if (r < 0.07f * bad) d = 9.0f;  // beyond max_depth
         f.confidence[std::size_t(v) * f.width + u] = std::uint8_t(next() * 3.0f);
       }
     const double a = 0.3 + 0.05 * k;  // a turn about y, and the camera moved off the axis
@@ -503,14 +507,14 @@ TEST(CpuIntegrator, BlockLoopGivesThePerVoxelFunctionsResult) {
   // The CPU loop splits the shared per-voxel update (projection for a row of voxels at once,
   // then the updates, full rows in AVX2 lanes where the CPU has them; ctest runs this test
   // a second time with SCANFORGE_NO_AVX2=1 for the scalar path); the CUDA kernel calls
-  // core::integrate_voxel_cam per voxel. Both must give the same bits: three frames against
+  // core::integrate_voxel_cam per voxel. Both must give the same bits: four frames against
   // that function applied, frame after frame, to every voxel of the blocks each frame
   // touches, on tilted, noisy depth maps with holes and NaNs and mixed confidence, seen from
   // rotated cameras, whose views leave part of the grid (and of some blocks) outside the
   // image and behind the camera. The grid's x size is not a multiple of 8 (partial rows).
   const VolumeGeometry g = oracle_grid();
   const std::vector<Frame> frames = oracle_frames();
-  IntegrationParams limited;  // the band's weight limit, reached within the three frames
+  IntegrationParams limited;  // the band's weight limit, reached within the four frames
   limited.behind_max_weight = 0.3f;
   IntegrationParams limited_free = limited;
   limited_free.behind_limit_free = true;
@@ -554,7 +558,7 @@ TEST(CpuIntegrator, BlockLoopGivesThePerVoxelFunctionsResult) {
     }
     EXPECT_GT(blocks, 0u);
     EXPECT_GT(partial_rows, 0u);
-    EXPECT_LT(blocks, 3 * g.block_count());
+    EXPECT_LT(blocks, frames.size() * g.block_count());
     std::size_t observed = 0, averaged = 0;
     for (std::size_t i = 0; i < want.size(); ++i) {
       observed += want.data()[i].weight > 0;
