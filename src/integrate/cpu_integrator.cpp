@@ -30,6 +30,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cstdlib>
+#include <cstring>
 #include <string_view>
 #include <vector>
 
@@ -596,9 +597,13 @@ class CpuIntegrator final : public Integrator {
             const std::size_t row = std::size_t(nbx) * (std::size_t(by) + std::size_t(nby) * bz);
             int bx = 0;
 #ifdef SF_HAVE_AVX2_PATH
-            // Eight blocks' views at a time in AVX2 lanes, then the pyramid test per block.
+            // Eight blocks' views at a time in AVX2 lanes, then the pyramid test per block;
+            // eight blocks already carved (most of the free space, soon) are passed over.
             if (avx2)
               for (; bx + 8 <= nbx; bx += 8) {
+                std::uint64_t carved;
+                std::memcpy(&carved, &free_blocks[row + std::size_t(bx)], 8);
+                if (((carved - 0x0101010101010101ull) & ~carved & 0x8080808080808080ull) == 0) continue;  // no 0 byte
                 core::BlockView bv[8];
                 const int in_front = block_views_avx2(grid_, cam, pf_, bx, by, bz, bv);
                 for (int i = 0; i < 8; ++i) {
