@@ -272,7 +272,7 @@ void register_fn(CLI::App& app) {
     so.world_frame = a->world_frame;
     if (a->color) {
       ColorOptions cop;
-      cop.surface_tolerance_m = std::max(3 * a->voxel, 0.006);
+      cop.surface_tolerance_m = color_tolerance_for_voxel(a->voxel);
       cop.limits = co.limits;
       // After the scan: every colour image of the capture, read from its start again.
       so.color = [&src, cop](Mesh& m, const Rigid3d& T) { return color_mesh_from_capture(m, T, *src, cop); };

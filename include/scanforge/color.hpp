@@ -46,6 +46,10 @@ struct ColorStats {
   double seconds = 0;
 };
 
+/// The surface tolerance `reconstruct --color` and `scan --color` use for a volume of
+/// `voxel_size_m`: max(3 voxels, 6 mm), the spread of a fused surface about the depths.
+double color_tolerance_for_voxel(double voxel_size_m);
+
 /// Why `info`'s capture cannot be coloured (it has no colour image), naming its folder, the
 /// capture's color_note when it has one, and where the capture apps keep colour images.
 std::string no_color_images_message(const CaptureInfo& info);

@@ -122,6 +122,8 @@ std::size_t fill_unseen(const Mesh& m, std::vector<std::array<float, 3>>& rgb, s
 
 }  // namespace
 
+double color_tolerance_for_voxel(double voxel_size_m) { return std::max(3 * voxel_size_m, 0.006); }
+
 std::string no_color_images_message(const CaptureInfo& info) {
   return info.root.string() + ": this capture has no colour images to colour the mesh from" +
          (info.color_note.empty()

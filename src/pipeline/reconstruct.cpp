@@ -6,6 +6,7 @@
 #include <cmath>
 #include <nlohmann/json.hpp>
 
+#include "color/color_report.hpp"
 #include "io/file_io.hpp"
 #include "scanforge/error.hpp"
 #include "scanforge/mesh.hpp"
@@ -196,7 +197,7 @@ ReconstructReport reconstruct(const ReconstructOptions& opt, const ProgressFn& p
   if (opt.color) {
     ColorOptions co = opt.color_options;
     co.limits = opt.limits;
-    if (!(co.surface_tolerance_m > 0)) co.surface_tolerance_m = std::max(3 * opt.voxel_size_m, 0.006);
+    if (!(co.surface_tolerance_m > 0)) co.surface_tolerance_m = color_tolerance_for_voxel(opt.voxel_size_m);
     if (progress) co.progress = [&progress](double x) { progress("color", x); };
     fo.color = [&src, co](Mesh& m, const Rigid3d& T) { return color_mesh_from_capture(m, T, *src, co); };
   }
@@ -249,13 +250,7 @@ std::string ReconstructReport::to_json() const {
                   {"closed_against_box_m2", e.area_closed_box_m2},
                   {"closed_against_box_share", share_box},
                   {"flat_base_m2", e.area_base_m2}};
-  if (color)
-    j["color"] = {{"frames_with_color", color->frames_with_color},
-                  {"frames_used", color->frames_used},
-                  {"vertices_seen", color->vertices_seen},
-                  {"vertices_filled", color->vertices_filled},
-                  {"vertices_default", color->vertices_default},
-                  {"seen_share", color->vertices ? double(color->vertices_seen) / double(color->vertices) : 0.0}};
+  if (color) j["color"] = color_detail::color_stats_json(*color);
   j["outlier_rejection"] = outlier_rejection;
   if (!refinement.empty()) j["refinement"] = refinement;
   j["stage_seconds"] = stage_seconds;

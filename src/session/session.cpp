@@ -21,6 +21,7 @@
 #include "scanforge/mesh.hpp"
 #include "scanforge/pipeline.hpp"
 #include "scanforge/session.hpp"
+#include "color/color_report.hpp"
 #include "pipeline/verified_write.hpp"
 #include "session/session_internal.hpp"
 
@@ -732,13 +733,10 @@ std::string ScanSession::report_json() const {
                  {"extract_s", r.extract_s},
                  {"write_s", r.write_s},
                  {"device", r.device}};
-    if (r.color)
-      j["color"] = {{"frames_with_color", r.color->frames_with_color},
-                    {"frames_used", r.color->frames_used},
-                    {"vertices_seen", r.color->vertices_seen},
-                    {"vertices_filled", r.color->vertices_filled},
-                    {"vertices_default", r.color->vertices_default},
-                    {"color_s", r.color_s}};
+    if (r.color) {
+      j["color"] = color_detail::color_stats_json(*r.color);
+      j["color"]["color_s"] = r.color_s;
+    }
   }
   return j.dump(2);
 }
