@@ -12,10 +12,10 @@
 // frame and writes only the carving arrays, so it runs alongside pass 2.
 //
 // On x86-64 CPUs with AVX2 each pass also runs eight at a time in vector lanes (pixels in pass
-// 1, the voxels of a block row in pass 2, blocks in pass 3), with the shared functions' float
-// operations in the same order and no FMA, so both paths give bitwise the same volume
-// (tests/integrate checks each against the per-voxel and per-block functions, on both paths;
-// SCANFORGE_NO_AVX2=1 forces the portable one).
+// 1, the voxels of a block row in pass 2, two rows interleaved, blocks in pass 3), with the
+// shared functions' float operations in the same order and no FMA, so both paths give
+// bitwise the same volume (tests/integrate checks each against the per-voxel and per-block
+// functions, on both paths; SCANFORGE_NO_AVX2=1 forces the portable one).
 #include "integrate/cpu_integrator.hpp"
 
 #include <tbb/blocked_range.h>
