@@ -17,12 +17,10 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   sffuzz::run_parser(name, [&] {
     const auto bytes = std::span(data, size);
     double scale = 0;
-    const bool jpeg = size >= 3 && data[0] == 0xFF && data[1] == 0xD8 && data[2] == 0xFF;
-    const auto img = jpeg ? scanforge::image::decode_jpeg_rgb8(bytes, name, limits, min_width, &scale)
-                          : scanforge::image::decode_png_rgb8(bytes, name, limits);
+    const auto img = scanforge::image::decode_color_image(bytes, name, limits, min_width, &scale);
     if (img.width <= 0 || img.height <= 0 || img.pixels.size() != std::size_t(img.width) * std::size_t(img.height))
       sffuzz::finding("decoded image size does not match its pixels", std::to_string(img.width));
-    if (jpeg && !(scale > 0 && scale <= 1)) sffuzz::finding("JPEG scale outside (0, 1]", std::to_string(scale));
+    if (!(scale > 0 && scale <= 1)) sffuzz::finding("decode scale outside (0, 1]", std::to_string(scale));
   });
   return 0;
 }

@@ -13,6 +13,7 @@
 // the interior of a solid object: a heavy-tailed depth that reads too far writes free space
 // (+1) there, and with no observation to contradict it the object comes out as a thin,
 // perforated shell. Voxels further behind are left alone (thin parts stay thin).
+#include <cstddef>
 #include <cstdint>
 
 #include "core/hd.hpp"
@@ -139,6 +140,12 @@ SF_HD void grid_voxel_in_camera(const GridInCameraF& g, const float r[3], int x,
   zc = r[2] + float(x) * g.a0[2];
 }
 
+/// The confidence weight of pixel `pix`: conf_weight[min(conf, 2)], or the high weight without
+/// a confidence map.
+SF_HD float pixel_conf_weight(const IntegrateParamsF& p, const std::uint8_t* conf, std::size_t pix) {
+  return conf ? p.conf_weight[conf[pix] > 2 ? 2 : conf[pix]] : p.conf_weight[2];
+}
+
 /// Integrates one voxel at camera depth zc whose centre projects to pixel `pix` (the
 /// per-voxel update after the projection). Returns true when it was updated.
 SF_HD bool integrate_voxel_at(float& tsdf, float& weight, float zc, int pix, const float* depth_m,
@@ -146,7 +153,7 @@ SF_HD bool integrate_voxel_at(float& tsdf, float& weight, float zc, int pix, con
   const float d = depth_m[pix];
   if (!(d >= p.min_depth_m) || !(d <= p.max_depth_m)) return false;  // also rejects 0 / NaN
   const float sdf = d - zc;
-  float w = conf ? p.conf_weight[conf[pix] > 2 ? 2 : conf[pix]] : p.conf_weight[2];
+  float w = pixel_conf_weight(p, conf, std::size_t(pix));
   const bool band = sdf < -p.trunc_m;
   if (band) {
     if (!(sdf >= -p.trunc_m - p.behind_m)) return false;

@@ -48,8 +48,12 @@ ImageRgb8 decode_png_rgb8(std::span<const std::uint8_t> bytes, const std::string
 /// refused.
 ImageRgb8 decode_jpeg_rgb8(std::span<const std::uint8_t> bytes, const std::string& name, const Limits& limits,
                            int min_width = 0, double* scale = nullptr);
-/// A colour image file, JPEG or PNG by its signature (not its extension), as decode_jpeg_rgb8 /
-/// decode_png_rgb8. `scale` (optional) is the decoded width over the stored width.
+/// A colour image, JPEG or PNG by its signature (not its extension), as decode_jpeg_rgb8 /
+/// decode_png_rgb8 (min_width applies to JPEGs). `scale` (optional) is the decoded width over
+/// the stored width. Bytes with neither signature are refused, naming `name`.
+ImageRgb8 decode_color_image(std::span<const std::uint8_t> bytes, const std::string& name, const Limits& limits,
+                             int min_width = 0, double* scale = nullptr);
+/// decode_color_image of a file's bytes.
 ImageRgb8 read_color_image(const std::filesystem::path& path, const Limits& limits, int min_width = 0,
                            double* scale = nullptr);
 

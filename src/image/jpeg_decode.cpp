@@ -180,17 +180,21 @@ ImageRgb8 decode_jpeg_rgb8(std::span<const std::uint8_t> bytes, const std::strin
   return out;
 }
 
-ImageRgb8 read_color_image(const std::filesystem::path& path, const Limits& limits, int min_width, double* scale) {
-  const std::string data = io::read_file(path, kMaxImageFileBytes);
-  const auto b = as_bytes(data);
-  if (is_jpeg(b)) return decode_jpeg_rgb8(b, path.string(), limits, min_width, scale);
+ImageRgb8 decode_color_image(std::span<const std::uint8_t> b, const std::string& name, const Limits& limits,
+                             int min_width, double* scale) {
+  if (is_jpeg(b)) return decode_jpeg_rgb8(b, name, limits, min_width, scale);
   if (is_png(b)) {
     if (scale) *scale = 1.0;
-    return decode_png_rgb8(b, path.string(), limits);
+    return decode_png_rgb8(b, name, limits);
   }
   throw Error(ErrorKind::invalid_input,
-              path.string() + ": not a colour image ScanForge reads (expected a JPEG or PNG file; the first bytes are "
-                              "neither signature)");
+              name + ": not a colour image ScanForge reads (expected a JPEG or PNG file; the first bytes are "
+                     "neither signature)");
+}
+
+ImageRgb8 read_color_image(const std::filesystem::path& path, const Limits& limits, int min_width, double* scale) {
+  const std::string data = io::read_file(path, kMaxImageFileBytes);
+  return decode_color_image(as_bytes(data), path.string(), limits, min_width, scale);
 }
 
 }  // namespace scanforge::image

@@ -480,7 +480,7 @@ class CpuIntegrator final : public Integrator {
 #endif
         for (; u < frame.width; ++u) {  // the row's last width % 8 pixels
           const std::size_t q = row + std::size_t(u);
-          const float w = pf_.conf_weight[conf[q] > 2 ? 2 : conf[q]];
+          const float w = core::pixel_conf_weight(pf_, conf, q);
           const float d = depth[q];
           weights_[q] = w;
           depth_weight_[2 * q] = d;
@@ -539,7 +539,7 @@ class CpuIntegrator final : public Integrator {
         for (; u < frame.width; ++u) {
           const float d = depth[row + u];
           if (!(d >= pf_.min_depth_m) || !(d <= pf_.max_depth_m)) continue;
-          if (conf && !(pf_.conf_weight[conf[row + u] > 2 ? 2 : conf[row + u]] > 0.0f)) continue;
+          if (conf && !(core::pixel_conf_weight(pf_, conf, row + u) > 0.0f)) continue;
           const core::PixelRayG ray = core::pixel_ray(rays, rx_of[u], ry);
           const float near = core::segment_near(pf_, d);
           for (int s = 0; s < samples; ++s) {

@@ -139,7 +139,7 @@ inline core::DepthPyramidView build_depth_pyramid(const Frame& f, const core::In
   const std::uint8_t* conf = f.confidence.empty() ? nullptr : f.confidence.data();
   for (std::size_t i = 0; i < std::size_t(w) * h; ++i) {
     const float d = f.depth_m[i];
-    const bool ok = d >= p.min_depth_m && d <= p.max_depth_m && (!conf || p.conf_weight[conf[i] > 2 ? 2 : conf[i]] > 0.0f);
+    const bool ok = d >= p.min_depth_m && d <= p.max_depth_m && (!conf || core::pixel_conf_weight(p, conf, i) > 0.0f);
     buf[i] = ok ? d : 0.0f;
   }
   for (int L = 1; L < levels; ++L) {

@@ -51,11 +51,8 @@ const std::map<std::string, Parser>& parsers() {
       EXPECT_EQ(img.pixels.size(), std::size_t(img.width) * std::size_t(img.height));
     };
     m["color_image"] = [](const std::string& b, const std::string& n) {
-      const bool jpeg = b.size() >= 3 && std::uint8_t(b[0]) == 0xFF && std::uint8_t(b[1]) == 0xD8 &&
-                        std::uint8_t(b[2]) == 0xFF;
       for (int min_width : {0, 64}) {  // full size and DCT-scaled, as the fuzz target decodes
-        auto img = jpeg ? image::decode_jpeg_rgb8(bytes_of(b), n, default_limits(), min_width)
-                        : image::decode_png_rgb8(bytes_of(b), n, default_limits());
+        auto img = image::decode_color_image(bytes_of(b), n, default_limits(), min_width);
         EXPECT_EQ(img.pixels.size(), std::size_t(img.width) * std::size_t(img.height));
       }
     };

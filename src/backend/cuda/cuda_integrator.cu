@@ -41,7 +41,7 @@ __global__ void mark_blocks(const __grid_constant__ BatchArgs a, core::Integrate
   const int pix = v * fa.cam.width + u;
   const float d = fa.depth[pix];
   if (!(d >= p.min_depth_m) || !(d <= p.max_depth_m)) return;
-  if (fa.conf && !(p.conf_weight[fa.conf[pix] > 2 ? 2 : fa.conf[pix]] > 0.0f)) return;
+  if (fa.conf && !(core::pixel_conf_weight(p, fa.conf, std::size_t(pix)) > 0.0f)) return;
   const float rx = (float(u) - fa.cam.cx) / fa.cam.fx, ry = (float(v) - fa.cam.cy) / fa.cam.fy;
   const core::PixelRayG ray = core::pixel_ray(fa.rays, rx, ry);
   const unsigned bit = 1u << k;
@@ -124,7 +124,7 @@ __global__ void pyramid_base(const __grid_constant__ BatchArgs a, core::Integrat
   if (pix >= n) return;
   const float d = fa.depth[pix];
   const bool ok = d >= p.min_depth_m && d <= p.max_depth_m &&
-                  (!fa.conf || p.conf_weight[fa.conf[pix] > 2 ? 2 : fa.conf[pix]] > 0.0f);
+                  (!fa.conf || core::pixel_conf_weight(p, fa.conf, std::size_t(pix)) > 0.0f);
   pyr[std::size_t(blockIdx.y) * a.pyr_stride + pix] = ok ? d : 0.0f;
 }
 
