@@ -127,6 +127,7 @@ int main(int argc, char** argv) {
                 r.stats.components_dropped);
     if (stages) {
       ThreeSteps st;
+      std::size_t active = 0, cells = 0;
       for (int i = 0; i < repeats; ++i) {
         const auto t0 = Clock::now();
         const auto plan = scanforge::extract_detail::plan_extraction(vol, params);
@@ -135,9 +136,11 @@ int main(int argc, char** argv) {
         const auto t2 = Clock::now();
         const auto res = scanforge::extract_detail::finish_extraction(plan, std::move(raw), params);
         st.add(t0, t1, t2, Clock::now());
+        active = plan.active_count();
+        cells = plan.cells_visited;
       }
-      std::printf("extract_micro stages (median ms): plan %.2f cells %.2f finish %.2f\n", st.median_ms(0),
-                  st.median_ms(1), st.median_ms(2));
+      std::printf("extract_micro stages (median ms): plan %.2f cells %.2f finish %.2f; %zu active cell blocks, %zu cells\n",
+                  st.median_ms(0), st.median_ms(1), st.median_ms(2), active, cells);
     }
     if (finish) {
       ThreeSteps st;

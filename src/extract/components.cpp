@@ -5,8 +5,9 @@
 // order of their first triangle, which makes the choice deterministic.
 //
 // Parallel (oneTBB) without changing the result: the unions run concurrently on a lock-free
-// union-find whose links always point from the larger root to the smaller one, so when they
-// are done every component's root is its smallest vertex, whatever the order of the unions.
+// union-find (util/atomic_union_find.hpp) whose links always point from the larger root to the
+// smaller one, so when they are done every component's root is its smallest vertex, whatever
+// the order of the unions.
 // Numbering, sizes and the choice run over the triangles in order; the compaction keeps the
 // order of what survives. The output depends only on the mesh, never on the thread count.
 #include "extract/components.hpp"
@@ -18,39 +19,13 @@
 #include <array>
 #include <numeric>
 
+#include "util/atomic_union_find.hpp"
+
 namespace scanforge::extract_detail {
 namespace {
 
 constexpr std::uint32_t kNone = 0xFFFFFFFFu;
 constexpr std::size_t kGrain = 8192;
-
-inline std::uint32_t load(const std::uint32_t* p) { return __atomic_load_n(p, __ATOMIC_RELAXED); }
-
-/// Root of x, halving the path on the way: each parent is replaced by its grandparent, which is
-/// still an ancestor. A plain (atomic, relaxed) store is enough: x is no root, so no thread
-/// links it, and a concurrent halving of x also writes one of its ancestors.
-inline std::uint32_t find(std::uint32_t* parent, std::uint32_t x) {
-  for (;;) {
-    std::uint32_t p = load(parent + x);
-    if (p == x) return x;
-    const std::uint32_t g = load(parent + p);
-    if (g != p) __atomic_store_n(parent + x, g, __ATOMIC_RELAXED);
-    x = g;
-  }
-}
-
-/// Joins the sets of a and b: the larger root is linked under the smaller one, by a
-/// compare-and-swap that fails (and is retried) when another thread linked it first.
-inline void unite(std::uint32_t* parent, std::uint32_t a, std::uint32_t b) {
-  for (;;) {
-    a = find(parent, a);
-    b = find(parent, b);
-    if (a == b) return;
-    if (a < b) std::swap(a, b);
-    std::uint32_t expected = a;
-    if (__atomic_compare_exchange_n(parent + a, &expected, b, false, __ATOMIC_RELAXED, __ATOMIC_RELAXED)) return;
-  }
-}
 
 /// Moves the elements of v whose index i has keep(i) to the front, keeping their order, and
 /// shrinks v. Runs of kept elements are moved with one copy each.
@@ -82,12 +57,12 @@ CleanupCounts drop_small_components(Mesh& mesh, std::vector<std::uint8_t>& verte
   std::uint32_t* par = parent.data();
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, F, kGrain), [&](const tbb::blocked_range<std::size_t>& r) {
     for (std::size_t i = r.begin(); i != r.end(); ++i) {
-      unite(par, tris[i][0], tris[i][1]);
-      unite(par, tris[i][0], tris[i][2]);
+      util::uf_unite(par, tris[i][0], tris[i][1]);
+      util::uf_unite(par, tris[i][0], tris[i][2]);
     }
   });
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, V, kGrain), [&](const tbb::blocked_range<std::size_t>& r) {
-    for (std::size_t v = r.begin(); v != r.end(); ++v) __atomic_store_n(par + v, find(par, std::uint32_t(v)), __ATOMIC_RELAXED);
+    for (std::size_t v = r.begin(); v != r.end(); ++v) __atomic_store_n(par + v, util::uf_find(par, std::uint32_t(v)), __ATOMIC_RELAXED);
   });
   // Components in order of their first triangle, with their sizes.
   std::vector<std::uint32_t> comp_of_root(V, kNone);

@@ -27,8 +27,8 @@
 // Cost: integration leaves most of a volume either fully observed (free space in view) or
 // fully unobserved (untouched blocks, object interiors). Components are therefore labelled per
 // 8^3 block in parallel, with one node for a block whose voxels all belong and a voxel-level
-// union-find only inside blocks that mix; votes are counted per block in parallel; only the
-// unions across block faces run sequentially, over deduplicated node pairs. Untouched blocks
+// union-find only inside blocks that mix; votes are counted per block in parallel, and the
+// unions across block faces run in parallel on a lock-free union-find. Untouched blocks
 // are never read, and touched ones only once, in memory order: into two bit masks per 8-voxel
 // row (observed with tsdf < 0; member of an unobserved component), from which the labelling,
 // the votes and the void search work a row at a time. The results depend only on the
@@ -42,6 +42,8 @@
 #include <array>
 #include <numeric>
 #include <utility>
+
+#include "util/atomic_union_find.hpp"
 #if defined(__SSE2__)
 #include <emmintrin.h>
 #endif
@@ -51,14 +53,6 @@ namespace {
 
 constexpr int kB = kBlockSide;  // 8
 static_assert(kB == 8, "the label layout assumes 8^3 blocks");
-
-std::uint32_t find_root(std::vector<std::uint32_t>& parent, std::uint32_t x) {
-  while (parent[x] != x) {
-    parent[x] = parent[parent[x]];
-    x = parent[x];
-  }
-  return x;
-}
 
 /// Labels the 6-connected components of the member voxels of one block (bit lx of
 /// rows[ly + 8 lz], extents ey, ez; no bit beyond the block's x extent), in order of their first
@@ -268,26 +262,28 @@ void SparseComponents::build(const BlockGrid& grid, std::vector<std::uint8_t> ki
   node_base_.assign(nb + 1, 0);
   for (std::size_t b = 0; b < nb; ++b) node_base_[b + 1] = node_base_[b] + n_local[b];
 
-  // Node pairs joined across each block's +x, +y, +z faces (parallel, deduplicated per face),
-  // then the unions in block order.
-  std::vector<std::vector<std::pair<std::uint32_t, std::uint32_t>>> pairs(nb);
+  // Nodes joined across each block's +x, +y, +z faces, by unions run in parallel on a lock-free
+  // union-find that keeps the smaller root (util/atomic_union_find.hpp): every component's root
+  // is its smallest node whatever the order of the unions.
+  const std::uint32_t total = node_base_.back();
+  root_.resize(total);
+  std::iota(root_.begin(), root_.end(), 0u);
+  std::uint32_t* const root = root_.data();
   parallel_blocks(nb, [&](std::size_t b) {
     if (kind_[b] == 0) return;
     int x0, y0, z0, x1, y1, z1;
     grid.extents(b, x0, y0, z0, x1, y1, z1);
     const int bi = x0 / kB, bj = y0 / kB, bk = z0 / kB;
-    auto& out = pairs[b];
-    std::pair<std::uint32_t, std::uint32_t> face[64];
     for (int axis = 0; axis < 3; ++axis) {
       const int nbc[3] = {bi + (axis == 0), bj + (axis == 1), bk + (axis == 2)};
       if (nbc[0] >= grid.bx || nbc[1] >= grid.by || nbc[2] >= grid.bz) continue;
       const std::size_t c = grid.index(nbc[0], nbc[1], nbc[2]);
       if (kind_[c] == 0) continue;
       if (kind_[b] == 1 && kind_[c] == 1) {
-        out.push_back({node_base_[b], node_base_[c]});
+        util::uf_unite(root, node_base_[b], node_base_[c]);
         continue;
       }
-      int n = 0;
+      std::pair<std::uint32_t, std::uint32_t> last_pair{~0u, ~0u};
       // The face positions where both sides are members, from the row masks; the node of a
       // position in a block of one node is that node, else the voxel's label.
       const std::uint16_t* lb = kind_[b] == 2 ? labels_.data() + label_offset_[b] : nullptr;
@@ -302,25 +298,13 @@ void SparseComponents::build(const BlockGrid& grid, std::vector<std::uint8_t> ki
         const int k = __builtin_ctzll(both);
         const std::pair<std::uint32_t, std::uint32_t> pq{node_base_[b] + (lb ? lb[voxel(k, last[axis])] : 0u),
                                                           node_base_[c] + (lc ? lc[voxel(k, 0)] : 0u)};
-        // Neighbouring face voxels mostly repeat the last pair: skipped before the sort.
-        if (n == 0 || face[n - 1] != pq) face[n++] = pq;
+        // Neighbouring face voxels mostly repeat the last pair: united once.
+        if (pq != last_pair) util::uf_unite(root, pq.first, pq.second);
+        last_pair = pq;
       }
-      std::sort(face, face + n);
-      out.insert(out.end(), face, std::unique(face, face + n));
     }
   });
-  const std::uint32_t total = node_base_.back();
-  root_.resize(total);
-  std::iota(root_.begin(), root_.end(), 0u);
-  for (const auto& list : pairs)
-    for (const auto& [p, q] : list) {
-      std::uint32_t a = find_root(root_, p), c = find_root(root_, q);
-      if (a < c)
-        root_[c] = a;
-      else if (c < a)
-        root_[a] = c;
-    }
-  for (std::uint32_t n = 0; n < total; ++n) root_[n] = find_root(root_, n);
+  for (std::uint32_t n = 0; n < total; ++n) root_[n] = util::uf_find(root, n);
 }
 
 FilledField::FilledField(const TsdfVolume& volume, float min_weight)

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "scanforge/volume.hpp"
+#include "util/uninit_vector.hpp"
 
 namespace scanforge::extract_detail {
 
@@ -56,7 +57,7 @@ class SparseComponents {
   std::vector<std::uint8_t> kind_;
   std::vector<std::uint32_t> node_base_;    // per block, plus the total at the end
   std::vector<std::uint32_t> label_offset_;  // per block (kind 2)
-  std::vector<std::uint16_t> labels_;
+  util::UninitVector<std::uint16_t> labels_;  // written in full by the labelling
   std::vector<std::uint32_t> root_;
 };
 
@@ -76,7 +77,7 @@ struct VoxelBlock {
 };
 
 /// The policy-filled field of a volume. Construction runs the unobserved-space policy and the
-/// void filling (parallel per block, sequential only for the unions across block faces);
+/// void filling (parallel per block, the unions across block faces included);
 /// afterwards every method is const and thread-safe.
 class FilledField {
  public:
