@@ -58,6 +58,9 @@
 #include <cstdint>
 #include <limits>
 #include <vector>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #include "extract/extract_cpu.hpp"
 #include "extract/extract_plan.hpp"
@@ -140,6 +143,22 @@ struct LocalResolve {
   }
 };
 
+/// Bit x (0..8) set when sample r[x] is inside (mc::is_inside: < 0). With SSE2 the first
+/// eight in two compares: cmplt_ps is false for NaN and for -0, as `< 0.0f` is.
+inline unsigned inside_row_mask(const float* r) {
+#if defined(__SSE2__)
+  static_assert(kCB == 8, "eight samples in two SSE2 lanes, the ninth alone");
+  const __m128 zero = _mm_setzero_ps();
+  const unsigned lo = unsigned(_mm_movemask_ps(_mm_cmplt_ps(_mm_loadu_ps(r), zero)));
+  const unsigned hi = unsigned(_mm_movemask_ps(_mm_cmplt_ps(_mm_loadu_ps(r + 4), zero)));
+  return lo | (hi << 4) | (unsigned(mc::is_inside(r[8])) << 8);
+#else
+  unsigned m = 0;
+  for (int x = 0; x <= kCB; ++x) m |= unsigned(mc::is_inside(r[x])) << x;
+  return m;
+#endif
+}
+
 /// Cell pass for active block `rank`: classifies its cells and appends their vertices (owned
 /// edges, then centres) and triangles, in cell order, to the chunk's arrays.
 void block_cells(const ExtractPlan& plan, std::size_t rank, bool normals, BlockCount& c, ChunkSurface& out,
@@ -161,9 +180,7 @@ void block_cells(const ExtractPlan& plan, std::size_t rank, bool normals, BlockC
   for (int z = 0; z <= kCB; ++z)
     for (int y = 0; y <= kCB; ++y) {
       const float* r = s.val + (y + 1) * kG + (z + 1) * kG * kG + 1;
-      unsigned m = 0;
-      for (int x = 0; x <= kCB; ++x) m |= unsigned(mc::is_inside(r[x])) << x;
-      inside[z][y] = std::uint16_t(m);
+      inside[z][y] = std::uint16_t(inside_row_mask(r));
     }
   const unsigned row_cells = (1u << ncell[0]) - 1u;
   for (int lz = 0; lz < ncell[2]; ++lz)
