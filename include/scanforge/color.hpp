@@ -13,6 +13,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <functional>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -32,6 +33,9 @@ struct ColorOptions {
   /// Called with the fraction of the colour images read, in [0, 1].
   std::function<void(double)> progress;
   Limits limits = default_limits();  ///< image size limits for the colour images
+  /// Poses to use instead of the capture's, by Frame::index (for example the ones
+  /// `reconstruct --refine-poses` fused the frames with); frames not listed keep their own.
+  std::map<std::size_t, Rigid3d> poses;
 };
 
 struct ColorStats {

@@ -168,6 +168,7 @@ ColorStats color_mesh_from_capture(Mesh& mesh, const Rigid3d& T_world_mesh, Capt
                       std::to_string(img.height) + (scale != 1 ? " (decoded at 1/" + std::to_string(int(std::lround(1 / scale))) + " size)" : std::string()) +
                       ", its depth map " + std::to_string(f.width) + "x" + std::to_string(f.height) +
                       ": another aspect ratio, so the depth camera's intrinsics cannot be scaled to it");
+    if (const auto it = opt.poses.find(f.index); it != opt.poses.end()) f.T_world_camera = it->second;
     const Rigid3d Tcw = f.T_world_camera.inverse();
     const float R[3][3] = {{float(Tcw.R.m[0][0]), float(Tcw.R.m[0][1]), float(Tcw.R.m[0][2])},
                            {float(Tcw.R.m[1][0]), float(Tcw.R.m[1][1]), float(Tcw.R.m[1][2])},

@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <map>
 #include <nlohmann/json.hpp>
 
 #include "color/color_report.hpp"
@@ -132,6 +133,7 @@ ReconstructReport reconstruct(const ReconstructOptions& opt, const ProgressFn& p
   FrameRefineOptions refine = opt.refine;
   refine.reject_outliers = opt.reject_outliers.value_or(opt.box.has_value());
   rep.outlier_rejection = refine.reject_outliers;
+  std::map<std::size_t, Rigid3d> fused_poses;  // with --refine-poses, for the colour pass
   if (refine.enabled()) {  // src/refine: frame-to-model alignment, outlier rejection, edge dropping
     integrator.reset();
     refine::FusionStats fs;
@@ -154,6 +156,7 @@ ReconstructReport reconstruct(const ReconstructOptions& opt, const ProgressFn& p
                       {"mean_pose_correction_deg", fs.mean_correction_deg},
                       {"rejected_depth_share", fs.rejected_share},
                       {"edge_pixels_dropped", double(fs.edge_pixels_dropped)}};
+    fused_poses = std::move(fs.fused_poses);
   }
   while (!refine.enabled() && src->next(f)) {
     ++rep.frames_read;
@@ -199,6 +202,7 @@ ReconstructReport reconstruct(const ReconstructOptions& opt, const ProgressFn& p
     co.limits = opt.limits;
     if (!(co.surface_tolerance_m > 0)) co.surface_tolerance_m = color_tolerance_for_voxel(opt.voxel_size_m);
     if (progress) co.progress = [&progress](double x) { progress("color", x); };
+    co.poses = std::move(fused_poses);  // the colour images are registered with the poses the depths were fused with
     fo.color = [&src, co](Mesh& m, const Rigid3d& T) { return color_mesh_from_capture(m, T, *src, co); };
   }
   if (progress) progress("extract", 0.0);

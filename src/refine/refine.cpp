@@ -471,6 +471,7 @@ std::unique_ptr<Integrator> fuse_capture(CaptureSource& src, const FrameRefineOp
   st.passes = passes;
   const std::size_t total = std::max<std::size_t>(1, src.info().frames_usable);
   std::vector<Rigid3d> capture_pose, pose;
+  std::vector<std::size_t> frame_index;  // Frame::index of pose[i]
   PoseRefineParams prp;
   OutlierParams orp;
   orp.sigmas = o.outlier_sigmas;
@@ -493,6 +494,7 @@ std::unique_ptr<Integrator> fuse_capture(CaptureSource& src, const FrameRefineOp
     ++st.frames_read;
     if (on_frame) on_frame(f);
     capture_pose.push_back(f.T_world_camera);
+    frame_index.push_back(f.index);
     if (passes == 1) original = f.depth_m;
     st.edge_pixels_dropped += drop_depth_edges(f, o.drop_edges_px);
     Rigid3d T = correction * f.T_world_camera;
@@ -575,7 +577,9 @@ std::unique_ptr<Integrator> fuse_capture(CaptureSource& src, const FrameRefineOp
     st.mean_correction_deg = sum_a / double(pose.size());
   }
   st.rejected_share = judged ? double(rejected) / double(judged) : 0;
-  if (stats_out) *stats_out = st;
+  if (o.refine_poses)
+    for (std::size_t i = 0; i < pose.size(); ++i) st.fused_poses[frame_index[i]] = pose[i];
+  if (stats_out) *stats_out = std::move(st);
 
   TsdfVolume out = integ->volume();
   auto& fb = out.free_blocks();

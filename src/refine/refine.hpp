@@ -12,6 +12,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <functional>
+#include <map>
 #include <memory>
 #include <vector>
 
@@ -124,6 +125,9 @@ struct FusionStats {
   double rejected_share = 0;        ///< of the depths in the volume, second pass
   std::size_t edge_pixels_dropped = 0;
   int passes = 1;
+  /// With refine_poses: the pose each frame was fused with in the final pass, by Frame::index
+  /// (what the colour pass must use, not the capture's poses).
+  std::map<std::size_t, Rigid3d> fused_poses;
 };
 
 using IntegratorFactory = std::function<std::unique_ptr<Integrator>()>;

@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -30,12 +31,14 @@ struct SimCapture {
   SimulateReport truth;
 };
 
-SimCapture simulated(const sftest::TempDir& tmp, const std::string& name, bool color, int frames = 60) {
+SimCapture simulated(const sftest::TempDir& tmp, const std::string& name, bool color, int frames = 60,
+                     double pose_noise = 0) {
   SimulateOptions o;
   o.frames = frames;
   o.seed = 5;
   o.size_m = 0.2;
   o.color = color;
+  o.pose_noise_scale = pose_noise;
   SimCapture c;
   c.dir = tmp / name;
   c.truth = simulate_capture(read_mesh(sftest::source_dir() / "data" / "spot.obj"), c.dir, o);
@@ -216,6 +219,72 @@ TEST(Color, FramesWithoutAColourImageArePassedOver) {
   const ReconstructReport r = reconstruct(colour_options(c, tmp / "some.ply"));
   ASSERT_TRUE(r.color.has_value());
   EXPECT_EQ(r.color->frames_with_color, 6u);
+}
+
+/// Frame::index -> pose of every usable frame of the capture at `dir`.
+std::map<std::size_t, Rigid3d> capture_poses(const fs::path& dir) {
+  std::map<std::size_t, Rigid3d> poses;
+  const auto src = open_capture(dir);
+  Frame f;
+  while (src->next(f)) poses[f.index] = f.T_world_camera;
+  return poses;
+}
+
+TEST(Color, GivenPosesReplaceTheCapturesOwn) {
+  // A capture whose recorded poses drift (simulate's ARKit drift, doubled); the simulator keeps
+  // the true ones in odometry_true.csv. Colouring the true surface with the true poses must
+  // beat colouring it with the recorded ones.
+  sftest::TempDir tmp("colorposes");
+  const SimCapture sim = simulated(tmp, "cap", true, 40, 2.0);
+  const fs::path& dir = sim.dir;
+  const fs::path true_dir = tmp / "true";
+  fs::copy(dir, true_dir, fs::copy_options::recursive);
+  fs::copy_file(dir / "odometry_true.csv", true_dir / "odometry.csv", fs::copy_options::overwrite_existing);
+  const std::map<std::size_t, Rigid3d> true_poses = capture_poses(true_dir);
+  ASSERT_EQ(true_poses.size(), 40u);
+
+  const Mesh surface = read_mesh(dir / "ground_truth.ply");  // world frame, metres
+  const auto expected = [&](Vec3d p) { return simulated_color(p, sim.truth.object_box_world); };
+  const auto src = open_capture(dir);
+  Mesh recorded = surface, given = surface;
+  const ColorStats a = color_mesh_from_capture(recorded, Rigid3d::identity(), *src);
+  ColorOptions co;
+  co.poses = true_poses;
+  const ColorStats b = color_mesh_from_capture(given, Rigid3d::identity(), *src, co);
+  const Errors ea = colour_errors(recorded, expected, &a.vertex_seen, true);
+  const Errors eb = colour_errors(given, expected, &b.vertex_seen, true);
+  std::printf("seen %zu -> %zu vertices, colour error of the seen %.2f / %.2f -> %.2f / %.2f\n", a.vertices_seen,
+              b.vertices_seen, ea.mean, ea.p95, eb.mean, eb.p95);
+  EXPECT_GT(b.vertices_seen, a.vertices_seen);
+  EXPECT_LT(eb.mean, 0.75 * ea.mean);
+  // A pose given for one frame only (the last, where the drift is largest): the others keep
+  // the capture's.
+  ColorOptions one;
+  one.poses.insert(*true_poses.rbegin());
+  Mesh partly = surface;
+  const ColorStats c = color_mesh_from_capture(partly, Rigid3d::identity(), *src, one);
+  EXPECT_NE(c.vertices_seen, a.vertices_seen);
+  EXPECT_LT(c.vertices_seen, b.vertices_seen);
+}
+
+TEST(Color, RefinedPosesColourTheMeshTheyFused) {
+  // reconstruct --refine-poses fuses the depths with corrected poses; the colour images must be
+  // registered with the same poses, or the colours slide off the geometry they were fused into.
+  sftest::TempDir tmp("colorrefine");
+  const SimCapture c = simulated(tmp, "cap", true, 40, 2.0);
+  ReconstructOptions o = colour_options(c, tmp / "refined.ply");
+  o.refine.refine_poses = true;
+  const ReconstructReport r = reconstruct(o);
+  ASSERT_TRUE(r.color.has_value());
+  ASSERT_GT(r.refinement.at("poses_refined"), 0.0);
+  // The same mesh coloured with the capture's own poses sees fewer of its vertices on the
+  // frames' measured surfaces.
+  Mesh m = read_mesh(o.output);
+  const auto src = open_capture(c.dir);
+  const ColorStats own = color_mesh_from_capture(m, Rigid3d::identity(), *src);
+  std::printf("vertices seen: fused poses %zu, capture poses %zu of %zu\n", r.color->vertices_seen,
+              own.vertices_seen, own.vertices);
+  EXPECT_GT(r.color->vertices_seen, own.vertices_seen);
 }
 
 TEST(Color, RealRecord3dCaptureTakesItsColourFromTheJpegsItKept) {
