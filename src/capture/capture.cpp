@@ -7,7 +7,10 @@
 // maps are then decoded one at a time by next(), so memory stays flat for captures of any
 // length. Depth is stored as float metres with 0 for "no reading", whatever the source's
 // convention (0, 65535 or NaN).
+#include <cctype>
 #include <cmath>
+#include <fstream>
+#include <string>
 #include <utility>
 
 #include "capture/capture_internal.hpp"
@@ -330,16 +333,37 @@ FolderScan scan_folder(const fs::path& folder) {
 }  // namespace
 }  // namespace capture_detail
 
+namespace {
+
+/// Why `path` (a file, not a folder) cannot be opened as a capture, and what to pass instead:
+/// archives are recognised by their first bytes (a ZIP) and Record3D's .r3d by its name.
+std::string not_a_folder_message(const std::filesystem::path& path) {
+  const std::string expected =
+      "expected the folder a capture app exported (Stray Scanner, Record3D EXR export, 7-Scenes/3DMatch, Redwood, "
+      "Polycam, 3D Scanner App, ARKitScenes)";
+  std::string ext = path.extension().string();
+  for (char& c : ext) c = char(std::tolower(static_cast<unsigned char>(c)));
+  if (ext == ".r3d")
+    return path.string() +
+           ": a Record3D .r3d archive, which ScanForge does not read (its depth maps are LZFSE-compressed); export "
+           "the recording from Record3D as \"EXR + JPG\" and pass that folder (depth/*.exr and metadata.json)";
+  char magic[4] = {0, 0, 0, 0};
+  std::ifstream in(path, std::ios::binary);
+  in.read(magic, 4);
+  if (in.gcount() == 4 && magic[0] == 'P' && magic[1] == 'K' && magic[2] == 3 && magic[3] == 4)
+    return path.string() + ": a ZIP archive, not a folder: unpack it and pass the capture folder inside; " + expected;
+  return path.string() + ": not a folder: " + expected;
+}
+
+}  // namespace
+
 std::unique_ptr<CaptureSource> open_capture(const std::filesystem::path& folder, const CaptureOptions& options) {
   namespace fs = std::filesystem;
   using namespace capture_detail;
   std::error_code ec;
   if (!fs::exists(folder, ec))
     throw Error(ErrorKind::invalid_input, folder.string() + ": capture folder not found");
-  if (!fs::is_directory(folder, ec))
-    throw Error(ErrorKind::invalid_input,
-                folder.string() + ": not a folder: expected the folder a capture app exported (Stray Scanner, "
-                                  "Record3D EXR export, 7-Scenes/3DMatch, Redwood, Polycam, 3D Scanner App, ARKitScenes)");
+  if (!fs::is_directory(folder, ec)) throw Error(ErrorKind::invalid_input, not_a_folder_message(folder));
   const Limits& limits = options.limits;
   const FolderScan s = scan_folder(folder);
 

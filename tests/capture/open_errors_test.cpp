@@ -15,6 +15,14 @@ TEST(OpenCapture, MissingFolderAndPlainFile) {
   sftest::write_text(dir / "file.txt", "x");
   expect_error([&] { open_capture(dir / "file.txt"); }, ErrorKind::invalid_input,
                {(dir / "file.txt").string(), "not a folder"});
+  // Archives say what to pass instead: a ZIP (by its first bytes, whatever its name) is to be
+  // unpacked; Record3D's .r3d (also a ZIP) is to be exported as EXR + JPG.
+  sftest::write_text(dir / "capture.zip.bin", std::string("PK\x03\x04rest", 8));
+  expect_error([&] { open_capture(dir / "capture.zip.bin"); }, ErrorKind::invalid_input,
+               {(dir / "capture.zip.bin").string() + ": a ZIP archive, not a folder: unpack it", "Stray Scanner"});
+  sftest::write_text(dir / "scan.R3D", std::string("PK\x03\x04rest", 8));
+  expect_error([&] { open_capture(dir / "scan.R3D"); }, ErrorKind::invalid_input,
+               {(dir / "scan.R3D").string() + ": a Record3D .r3d archive", "\"EXR + JPG\"", "metadata.json"});
 }
 
 TEST(OpenCapture, UnknownLayoutListsWhatIsSupported) {
