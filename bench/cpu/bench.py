@@ -265,12 +265,19 @@ def extraction_case(args, key, label, vol, results):
     # decoding and first-touch page faults; vertex normals off, as for STL and as VTK is run.
     micro = os.path.join(args.build, "extract_micro")
     if os.path.exists(micro):
-        r = run([micro, vol, "--repeats", str(args.micro_repeats), "--no-normals", "--threads", "0"], check=False)
+        # --stages: after the timed runs, as many again timed stage by stage (plan: checks and the
+        # policy-filled field; cells; finish: cleanup and statistics), to show where the time goes.
+        r = run([micro, vol, "--repeats", str(args.micro_repeats), "--no-normals", "--threads", "0", "--stages"],
+                check=False)
         m = re.search(r"(\d+) triangles; first ([0-9.]+) ms; min ([0-9.]+) ms median ([0-9.]+) ms", r["out"])
+        st = re.search(r"stages \(median ms\): plan ([0-9.]+) cells ([0-9.]+) finish ([0-9.]+); (\d+) active", r["out"])
         if r["rc"] == 0 and m:
             res["sf_inproc"] = {"triangles": int(m.group(1)), "first_s": float(m.group(2)) / 1e3,
                                 "min_s": float(m.group(3)) / 1e3, "median_s": float(m.group(4)) / 1e3,
                                 "repeats": args.micro_repeats, "rss_mb": r["rss_mb"]}
+            if st:
+                res["sf_inproc"]["stages_ms"] = {"plan": float(st.group(1)), "cells": float(st.group(2)),
+                                                 "finish": float(st.group(3)), "active_blocks": int(st.group(4))}
             log(f"   scanforge in-process: first {m.group(2)} ms, median {m.group(4)} ms")
         else:
             log(f"   scanforge in-process: failed ({r['rc']}): {(r['err'] or r['out']).strip()[-200:]}")
@@ -532,8 +539,12 @@ def write_results(args, results, meta):
             ex.append(ip["median_s"])
             tri.append(ip["triangles"])
             mem.append(ip["rss_mb"])
+            sm = ip.get("stages_ms")
             notes.append(f"bench/cpu/extract_micro: median of {ip['repeats']} warm runs in one process "
-                         f"(min {fmt_s(ip['min_s'])}, first {fmt_s(ip['first_s'])}); vertex normals off")
+                         f"(min {fmt_s(ip['min_s'])}, first {fmt_s(ip['first_s'])}); vertex normals off"
+                         + (f"; stages, medians of as many more runs: plan {sm['plan']:.1f} ms (policy-filled field), "
+                            f"cells {sm['cells']:.1f} ms ({sm['active_blocks']:,} active 8^3 cell blocks), "
+                            f"finish {sm['finish']:.1f} ms (component cleanup, statistics)" if sm else ""))
         rows = []
         for n, e, r1, t, m, r2, no in zip(names, ex, ratio_col(ex), tri, mem, ratio_col(mem), notes):
             rows.append([n, fmt_s(e), fmt_r(r1), "-" if t is None else f"{t:,}", "-" if m is None else f"{m:.0f} MB",
