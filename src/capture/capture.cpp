@@ -7,7 +7,6 @@
 // maps are then decoded one at a time by next(), so memory stays flat for captures of any
 // length. Depth is stored as float metres with 0 for "no reading", whatever the source's
 // convention (0, 65535 or NaN).
-#include <cctype>
 #include <cmath>
 #include <fstream>
 #include <string>
@@ -341,9 +340,7 @@ std::string not_a_folder_message(const std::filesystem::path& path) {
   const std::string expected =
       "expected the folder a capture app exported (Stray Scanner, Record3D EXR export, 7-Scenes/3DMatch, Redwood, "
       "Polycam, 3D Scanner App, ARKitScenes)";
-  std::string ext = path.extension().string();
-  for (char& c : ext) c = char(std::tolower(static_cast<unsigned char>(c)));
-  if (ext == ".r3d")
+  if (capture_detail::ascii_lower(path.extension().string()) == ".r3d")
     return path.string() +
            ": a Record3D .r3d archive, which ScanForge does not read (its depth maps are LZFSE-compressed); export "
            "the recording from Record3D as \"EXR + JPG\" and pass that folder (depth/*.exr and metadata.json)";

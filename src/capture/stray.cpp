@@ -14,7 +14,6 @@
 // multiple of 16 (camera sensor modes come in multiples of 16). K is then scaled by
 // depth_w / rgb_w horizontally and depth_h / rgb_h vertically.
 #include <algorithm>
-#include <cctype>
 #include <cmath>
 #include <map>
 
@@ -22,16 +21,6 @@
 #include "io/file_io.hpp"
 
 namespace scanforge::capture_detail {
-namespace {
-
-std::string lower(std::string_view s) {
-  std::string out(s);
-  for (char& c : out) c = char(std::tolower(static_cast<unsigned char>(c)));
-  return out;
-}
-
-}  // namespace
-
 std::vector<OdometryRow> parse_odometry_text(std::string_view text, const fs::path& path, const Limits& limits) {
   const auto lines = split_lines(text);
   std::size_t first = 0;
@@ -49,7 +38,7 @@ std::vector<OdometryRow> parse_odometry_text(std::string_view text, const fs::pa
   const bool has_header = !parse_double(head[0], probe);
   if (has_header) {
     for (std::size_t i = 0; i < head.size(); ++i) {
-      const std::string n = lower(head[i]);
+      const std::string n = ascii_lower(head[i]);
       const int ii = int(i);
       if (n == "timestamp") c_ts = ii;
       else if (n == "frame") c_frame = ii;

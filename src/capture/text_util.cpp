@@ -2,6 +2,7 @@
 // by many app versions; parsing is therefore explicit about what it accepts, and every failure
 // names the file and line so a user can open the file and see the problem.
 #include <algorithm>
+#include <cctype>
 #include <charconv>
 #include <cstdlib>
 #include <system_error>
@@ -52,6 +53,12 @@ std::string_view trim(std::string_view s) {
   while (!s.empty() && blank(s.front())) s.remove_prefix(1);
   while (!s.empty() && blank(s.back())) s.remove_suffix(1);
   return s;
+}
+
+std::string ascii_lower(std::string_view s) {
+  std::string out(s);
+  for (char& c : out) c = char(std::tolower(static_cast<unsigned char>(c)));
+  return out;
 }
 
 bool parse_double(std::string_view token, double& out) {
@@ -137,8 +144,7 @@ void throw_no_depth(const fs::path& folder) {
 bool has_colour_files(const fs::path& folder) {
   std::error_code ec;
   auto is_colour_name = [](const std::string& name) {
-    std::string n = name;
-    std::transform(n.begin(), n.end(), n.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+    const std::string n = ascii_lower(name);
     auto ends = [&](std::string_view s) { return n.size() >= s.size() && n.compare(n.size() - s.size(), s.size(), s) == 0; };
     return ends(".jpg") || ends(".jpeg") || ends(".heic") || ends(".mp4") || ends(".mov") ||
            ends(".color.png") || n == "rgb" || n == "color" || n == "colour" || n == "images";
