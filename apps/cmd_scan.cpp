@@ -28,7 +28,7 @@ struct Args {
   std::string input, output, report, events, box, margin, weights, max_memory;
   double voxel = 0.002, trunc = 0, max_depth = 5.0, min_depth = 0.1, rate_hz = 10, fps = 30, min_seen = 0.1;
   int sectors = 12, min_frames = 60, min_bands = 1, fit_frames = 5;
-  bool realtime = false, force = false, world_frame = false, quiet = false, color = false;
+  bool realtime = false, force = false, world_frame = false, quiet = false, color = false, refine_poses = false;
   ExtractCliOptions ex;
   LimitCliOptions limits;
 };
@@ -170,6 +170,12 @@ void print_summary(const nlohmann::ordered_json& j, const ScanSession& s, const 
   if (j["gate"].contains("opened_at_frame_index"))
     std::printf("; gate opened at frame %d", j["gate"]["opened_at_frame_index"].get<int>());
   std::printf("\n");
+  if (j.contains("pose_refinement")) {
+    const auto& p = j["pose_refinement"];
+    std::printf("poses       %d of the integrated frames aligned to the model; fused %.1f mm from the capture's "
+                "poses on average, %.1f mm at most\n",
+                p["frames_refined"].get<int>(), num(p["mean_correction_mm"]), num(p["max_correction_mm"]));
+  }
   if (j.contains("mesh"))
     std::printf("mesh        %d triangles, %d vertices, flat base %.4g m2\n", j["mesh"]["triangles"].get<int>(),
                 j["mesh"]["vertices"].get<int>(), num(j["mesh"]["flat_base_m2"]));
@@ -224,6 +230,9 @@ void register_fn(CLI::App& app) {
   sub->add_flag("--color,--colour", a->color,
                 "Colour the vertices from the capture's colour images (every image of the capture, read again "
                 "after the scan; a .ply or .obj output)");
+  sub->add_flag("--refine-poses", a->refine_poses,
+                "Align each frame to the model fused so far (frame-to-model ICP) before fusing it, instead of "
+                "trusting the capture's poses");
   sub->add_flag("-q,--quiet", a->quiet, "No progress output and no summary");
   a->ex.add_to(sub);
   a->limits.add_to(sub, true, false);
@@ -270,12 +279,20 @@ void register_fn(CLI::App& app) {
     so.gate.min_frames = a->min_frames;
     so.gate.min_bands = a->min_bands;
     so.world_frame = a->world_frame;
+    so.refine_poses = a->refine_poses;
+    // The colour function runs inside the session's finish(); with --refine-poses it registers
+    // the images with the poses the session fused them with.
+    const ScanSession* session_ptr = nullptr;
     if (a->color) {
       ColorOptions cop;
       cop.surface_tolerance_m = color_tolerance_for_voxel(a->voxel);
       cop.limits = co.limits;
       // After the scan: every colour image of the capture, read from its start again.
-      so.color = [&src, cop](Mesh& m, const Rigid3d& T) { return color_mesh_from_capture(m, T, *src, cop); };
+      so.color = [&src, &session_ptr, cop](Mesh& m, const Rigid3d& T) {
+        ColorOptions c = cop;
+        if (session_ptr) c.poses = session_ptr->fused_poses();
+        return color_mesh_from_capture(m, T, *src, c);
+      };
     }
     std::optional<Box3d> given;
     if (!a->box.empty()) given = parse_box(a->box);
@@ -302,6 +319,8 @@ void register_fn(CLI::App& app) {
       }
     });
 
+    session_ptr = &session;
+
     std::size_t frames_read = 0;
     auto write_outputs = [&]() {
       view.end_line();
@@ -325,6 +344,7 @@ void register_fn(CLI::App& app) {
                       {"margin_m", so.box_fit.margin_m},
                       {"margin_fraction", so.box_fit.margin_fraction},
                       {"realtime", a->realtime},
+                      {"refine_poses", so.refine_poses},
                       {"force", a->force}};
       io::write_file_atomic(a->report, j.dump(2) + "\n");
       if (events) {

@@ -16,6 +16,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <functional>
+#include <map>
 #include <memory>
 #include <optional>
 #include <span>
@@ -245,6 +246,11 @@ struct SessionStats {
   std::size_t frames_integrated = 0;  ///< fused and counted
   std::size_t frames_too_little_of_box = 0;
   std::size_t frames_rejected = 0;    ///< invalid frames (add_frame threw)
+  /// With SessionOptions::refine_poses: integrated frames whose pose the alignment corrected
+  /// (the others were fused with the capture's pose and the running correction), and the
+  /// translation between each integrated frame's fused pose and the capture's (metres).
+  std::size_t frames_pose_refined = 0;
+  double mean_pose_correction_m = 0, max_pose_correction_m = 0;
 };
 
 struct SessionOptions {
@@ -267,9 +273,17 @@ struct SessionOptions {
   CoverageOptions coverage;
   GateOptions gate;
   bool world_frame = false;           ///< write the mesh in world metres, not printer mm
+  /// Frame-to-model alignment while scanning: each frame's pose (the capture's, corrected by
+  /// the last alignment, since ARKit drifts smoothly) is aligned to the volume fused so far
+  /// before the frame is fused (the first pass of `reconstruct --refine-poses`; a live session
+  /// has no second pass). Costs a Gauss-Newton solve per frame, and on a GPU backend a copy of
+  /// the volume to the host per frame. fused_poses() gives the poses used.
+  bool refine_poses = false;
   /// When set, finish() colours the mesh with it before writing (positions in the box frame,
   /// T_world_box given; the output must be .ply or .obj). `scanforge scan --color` passes
-  /// color_mesh_from_capture over the capture being replayed; a live app, its own images.
+  /// color_mesh_from_capture over the capture being replayed; a live app, its own images. With
+  /// refine_poses the images must be registered with ScanSession::fused_poses() (readable from
+  /// inside this function), not the capture's poses.
   FinishOptions::ColorFn color;
 };
 
@@ -327,6 +341,9 @@ class ScanSession {
   std::optional<BoxFit> box_fit() const;      ///< details of the current proposal
   std::optional<VolumeGeometry> volume_geometry() const;  ///< box frame; after confirm_box
   std::optional<FinishReport> finish_report() const;      ///< after complete
+  /// With SessionOptions::refine_poses: the world pose (T_world_camera) each integrated frame
+  /// was fused with, by Frame::index; empty otherwise (every frame used the capture's pose).
+  std::map<std::size_t, Rigid3d> fused_poses() const;
   /// After processing: the object as reconstructed, a box with the confirmed box's axes and
   /// bottom face, tight around the mesh (the fitted box can only bound the object's hidden back).
   std::optional<ScanBox> measured_object() const;

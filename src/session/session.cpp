@@ -23,6 +23,7 @@
 #include "scanforge/session.hpp"
 #include "color/color_report.hpp"
 #include "pipeline/verified_write.hpp"
+#include "refine/refine.hpp"
 #include "session/session_internal.hpp"
 
 namespace scanforge {
@@ -113,6 +114,11 @@ struct ScanSession::Impl {
   double last_t = 0;
   Frame scratch;
   bool gate_seen_open = false;
+  // refine_poses: the last alignment's correction (box frame), the frames fused so far, and
+  // the sum of the fused poses' translations from the capture's.
+  Rigid3d pose_correction;
+  std::size_t frames_fused = 0;
+  double correction_sum_m = 0;
 
   // ---- guarded by `snap`
   ScanState state;
@@ -128,6 +134,7 @@ struct ScanSession::Impl {
   std::string box_source;
   std::optional<std::size_t> gate_open_frame_index;
   int gate_open_frames = 0;
+  std::map<std::size_t, Rigid3d> fused_poses;  // refine_poses: world pose fused, by Frame::index
 
   double now_s() const { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 
@@ -248,18 +255,42 @@ struct ScanSession::Impl {
 
   FrameResult scanning_frame(const Frame& f, double t) {
     session_detail::check_frame(f);
-    const Rigid3d T_box_camera = T_box_world * f.T_world_camera;
+    const Rigid3d T_box_capture = T_box_world * f.T_world_camera;
+    // With refine_poses the best guess is the capture's pose under the last correction.
+    Rigid3d T_box_camera = opt.refine_poses ? pose_correction * T_box_capture : T_box_capture;
     const double base_excl = std::max(opt.base_clearance_m, opt.box_fit.min_height_m);
     const session_detail::ViewMeasure vm = session_detail::measure_view(f, T_box_camera, box->size_m, base_excl,
                                                                         T_box_ref, ref_size, opt.coverage, ip);
     FrameResult r;
     r.seen_fraction = vm.seen_fraction;
+    bool refined = false;
     if (vm.seen_fraction >= opt.coverage.min_seen_fraction && vm.box_points > 0) {
+      if (opt.refine_poses && frames_fused > 0) {
+        const refine::TsdfSampler model(integrator->volume(), ip.truncation_m, refine::PoseRefineParams{}.min_weight,
+                                        /*cell_bits=*/false);
+        const Box3d vb = integrator->volume().geometry().bounds();
+        const refine::PoseRefineResult pr = refine::refine_pose(model, f, T_box_camera, (vb.min + vb.max) * 0.5, ip);
+        if (pr.refined) {
+          T_box_camera = pr.T_world_camera;
+          pose_correction = T_box_camera * T_box_capture.inverse();
+          refined = true;
+        }
+      }
       scratch = f;
       scratch.T_world_camera = T_box_camera;
       r.voxels_updated = integrator->integrate(scratch);
     }
     std::lock_guard<std::mutex> lk(snap);
+    if (r.voxels_updated > 0 && opt.refine_poses) {
+      ++frames_fused;
+      const Rigid3d T_world_fused = box->T_world_box * T_box_camera;
+      fused_poses[f.index] = T_world_fused;
+      const double d = norm(T_world_fused.t - f.T_world_camera.t);
+      correction_sum_m += d;
+      stats.frames_pose_refined += refined ? 1 : 0;
+      stats.max_pose_correction_m = std::max(stats.max_pose_correction_m, d);
+      stats.mean_pose_correction_m = correction_sum_m / double(frames_fused);
+    }
     if (r.voxels_updated == 0) {
       r.outcome = FrameOutcome::too_little_of_box;
       ++stats.frames_too_little_of_box;
@@ -304,6 +335,9 @@ struct ScanSession::Impl {
     box = b;
     T_box_world = b.T_world_box.inverse();
     T_box_ref = reference ? T_box_world * reference->T_world_box : Rigid3d::identity();
+    pose_correction = Rigid3d::identity();
+    frames_fused = 0;
+    correction_sum_m = 0;
     ref_size = reference ? reference->size_m : b.size_m;
     {
       std::lock_guard<std::mutex> lk(snap);
@@ -354,6 +388,7 @@ void ScanSession::start() {
     s.box_source.clear();
     s.gate_open_frame_index.reset();
     s.gate_open_frames = 0;
+    s.fused_poses.clear();
   }
   ScanState st;
   st.message = s.fit_message;
@@ -605,6 +640,11 @@ std::optional<FinishReport> ScanSession::finish_report() const {
   return impl_->finish_pub;
 }
 
+std::map<std::size_t, Rigid3d> ScanSession::fused_poses() const {
+  std::lock_guard<std::mutex> lk(impl_->snap);
+  return impl_->fused_poses;
+}
+
 std::string ScanSession::report_json() const {
   using json = nlohmann::ordered_json;
   const Impl& s = *impl_;
@@ -701,6 +741,10 @@ std::string ScanSession::report_json() const {
                  {"integrated", s.stats.frames_integrated},
                  {"too_little_of_box", s.stats.frames_too_little_of_box},
                  {"rejected", s.stats.frames_rejected}};
+  if (s.opt.refine_poses)
+    j["pose_refinement"] = {{"frames_refined", s.stats.frames_pose_refined},
+                            {"mean_correction_mm", 1e3 * s.stats.mean_pose_correction_m},
+                            {"max_correction_mm", 1e3 * s.stats.max_pose_correction_m}};
   json fl = json::array();
   for (const FrameLog& l : s.log) {
     json e;

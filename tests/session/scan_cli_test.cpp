@@ -14,6 +14,7 @@
 
 #include "common/test_util.hpp"
 #include "scanforge/capture.hpp"
+#include "scanforge/color.hpp"
 #include "scanforge/mesh.hpp"
 #include "scanforge/session.hpp"
 #include "scanforge/simulate.hpp"
@@ -373,6 +374,51 @@ TEST(ScanCli, ColorFromTheCapturesImagesAfterTheScan) {
   EXPECT_FALSE(fs::exists(tmp / "s.stl"));
   EXPECT_FALSE(fs::exists(tmp / "p.ply"));
   EXPECT_FALSE(fs::exists(tmp / "p.scan.json")) << "refused before the scan: no record of a scan";
+}
+
+TEST(ScanCli, RefinePosesFollowsADriftingTrajectory) {
+  // The measured ARKit drift on the written trajectory: the capture's poses wander by
+  // centimetres over the orbit. --refine-poses aligns each frame to the model fused so far.
+  sftest::TempDir tmp("sf-scan-refine");
+  SimulateOptions o;
+  o.frames = 150;
+  o.seed = 2;
+  o.color = true;
+  o.pose_noise_scale = 1;
+  simulate_capture(read_mesh(sftest::source_dir() / "data" / "spot.obj"), tmp / "cap", o);
+  std::string out;
+  const std::string cap = (tmp / "cap").string();
+  int rc = run_command(cli() + " scan " + cap + " -o " + (tmp / "plain.ply").string() + " --world-frame -q", &out);
+  ASSERT_EQ(rc, 0) << out;
+  rc = run_command(cli() + " scan " + cap + " -o " + (tmp / "refined.ply").string() +
+                       " --world-frame --refine-poses --color",
+                   &out);
+  ASSERT_EQ(rc, 0) << out;
+  EXPECT_NE(out.find("aligned to the model"), std::string::npos) << out;
+  const json plain = read_json(tmp / "plain.scan.json"), refined = read_json(tmp / "refined.scan.json");
+  EXPECT_FALSE(plain.contains("pose_refinement"));
+  ASSERT_TRUE(refined.contains("pose_refinement")) << refined.dump(1);
+  EXPECT_GT(refined["pose_refinement"]["frames_refined"].get<int>(), 0);
+  EXPECT_TRUE(refined["options"]["refine_poses"].get<bool>());
+  // Closer to the truth (in the capture's world, where the truth is), by `scanforge compare`.
+  auto chamfer_mm = [&](const fs::path& mesh) {
+    std::string js;
+    EXPECT_EQ(run_command(cli() + " compare " + mesh.string() + " " + (tmp / "cap" / "ground_truth.ply").string() +
+                              " --samples 40000 --json",
+                          &js),
+              0)
+        << js;
+    return json::parse(js.substr(js.find('{')))["chamfer_mm"].get<double>();
+  };
+  const double e_plain = chamfer_mm(tmp / "plain.ply"), e_refined = chamfer_mm(tmp / "refined.ply");
+  std::printf("chamfer to the truth: capture poses %.2f mm, refined %.2f mm\n", e_plain, e_refined);
+  EXPECT_LT(e_refined, e_plain);
+  Mesh m = read_mesh(tmp / "refined.ply");
+  // The colour pass used the poses the depths were fused with: the same mesh coloured with the
+  // capture's own poses finds fewer of its vertices on the frames' surfaces.
+  const auto src = open_capture(tmp / "cap");
+  const ColorStats own = color_mesh_from_capture(m, Rigid3d::identity(), *src);
+  EXPECT_GT(refined["color"]["vertices_seen"].get<double>(), double(own.vertices_seen));
 }
 
 TEST(ScanCli, SimulatedBunnyFromSharedData) {
