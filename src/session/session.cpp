@@ -266,9 +266,10 @@ struct ScanSession::Impl {
     bool refined = false;
     if (vm.seen_fraction >= opt.coverage.min_seen_fraction && vm.box_points > 0) {
       if (opt.refine_poses && frames_fused > 0) {
-        const refine::TsdfSampler model(integrator->volume(), ip.truncation_m, refine::PoseRefineParams{}.min_weight,
+        const TsdfVolume& volume = integrator->volume();  // a GPU backend downloads it here, once
+        const refine::TsdfSampler model(volume, ip.truncation_m, refine::PoseRefineParams{}.min_weight,
                                         /*cell_bits=*/false);
-        const Box3d vb = integrator->volume().geometry().bounds();
+        const Box3d vb = volume.geometry().bounds();
         const refine::PoseRefineResult pr = refine::refine_pose(model, f, T_box_camera, (vb.min + vb.max) * 0.5, ip);
         if (pr.refined) {
           T_box_camera = pr.T_world_camera;
