@@ -15,6 +15,7 @@
 #include "scanforge/frame.hpp"
 #include "scanforge/geometry.hpp"
 #include "scanforge/limits.hpp"
+#include "util/ascii.hpp"
 
 namespace scanforge::capture_detail {
 namespace fs = std::filesystem;
@@ -115,7 +116,7 @@ std::string read_text(const fs::path& path, const Limits& limits);
 std::vector<std::string_view> split_lines(std::string_view text);
 std::string_view trim(std::string_view s);
 /// `s` with ASCII letters in lower case (file names and CSV headers).
-std::string ascii_lower(std::string_view s);
+using util::ascii_lower;
 /// Parses a whole token as a double (accepts nan/inf, a leading '+'). False when unparsable.
 bool parse_double(std::string_view token, double& out);
 /// Splits on `sep` (',' for CSV); when sep == ' ' splits on any run of blanks/tabs.

@@ -2,7 +2,6 @@
 // by many app versions; parsing is therefore explicit about what it accepts, and every failure
 // names the file and line so a user can open the file and see the problem.
 #include <algorithm>
-#include <cctype>
 #include <charconv>
 #include <cstdlib>
 #include <system_error>
@@ -53,12 +52,6 @@ std::string_view trim(std::string_view s) {
   while (!s.empty() && blank(s.front())) s.remove_prefix(1);
   while (!s.empty() && blank(s.back())) s.remove_suffix(1);
   return s;
-}
-
-std::string ascii_lower(std::string_view s) {
-  std::string out(s);
-  for (char& c : out) c = char(std::tolower(static_cast<unsigned char>(c)));
-  return out;
 }
 
 bool parse_double(std::string_view token, double& out) {

@@ -13,6 +13,7 @@
 
 #include "io/file_io.hpp"
 #include "mesh/mesh_io_internal.hpp"
+#include "util/ascii.hpp"
 
 namespace scanforge {
 namespace {
@@ -222,8 +223,7 @@ void encode_to(const Mesh& mesh, MeshFormat format, const Sink& sink) {
 }  // namespace
 
 MeshFormat mesh_format_from_path(const std::filesystem::path& path) {
-  std::string ext = path.extension().string();
-  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+  const std::string ext = util::ascii_lower(path.extension().string());
   if (ext == ".stl") return MeshFormat::stl;
   if (ext == ".obj") return MeshFormat::obj;
   if (ext == ".ply") return MeshFormat::ply;

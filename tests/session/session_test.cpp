@@ -3,6 +3,8 @@
 // the processing step writing a printable mesh.
 #include <gtest/gtest.h>
 
+#include <map>
+
 #include <chrono>
 #include <cmath>
 #include <mutex>
@@ -549,6 +551,81 @@ TEST(Session, VolumeIsAlignedWithTheBox) {
   t.start();
   EXPECT_THROW(t.confirm_box(b), Error);
   EXPECT_EQ(t.state().phase, ScanPhase::placing_box);
+}
+
+TEST(Session, RefinePosesRecoversAJumpInTheReportedTrajectory) {
+  // The reported poses are exact for the first 20 frames, then 10 mm off along x (a tracking
+  // glitch). Aligned to the model fused so far, the frames after the jump are fused where they
+  // belong; without refinement they are fused 10 mm off.
+  Orbit orbit(60, 27, /*cylinder=*/false);  // a yawed box: every direction constrained
+  const Vec3d jump{0.01, 0, 0};
+  auto run = [&](bool refine, std::map<std::size_t, Rigid3d>& fused, SessionStats& stats) {
+    SessionOptions o = fast_options();
+    o.refine_poses = refine;
+    ScanSession s(o);
+    s.start();
+    s.confirm_box(given_box(orbit.scene));
+    for (std::size_t i = 0; i < orbit.poses.size(); ++i) {
+      Frame f = orbit.frame(i);
+      if (i >= 20) f.T_world_camera.t = f.T_world_camera.t + jump;
+      s.add_frame(f);
+    }
+    fused = s.fused_poses();
+    stats = s.stats();
+  };
+  std::map<std::size_t, Rigid3d> fused, fused_plain;
+  SessionStats st, st_plain;
+  run(false, fused_plain, st_plain);
+  EXPECT_TRUE(fused_plain.empty()) << "no refinement, no poses of its own";
+  EXPECT_EQ(st_plain.frames_pose_refined, 0u);
+  run(true, fused, st);
+  ASSERT_EQ(fused.size(), st.frames_integrated);
+  EXPECT_GT(st.frames_pose_refined, st.frames_integrated / 2);
+  // How far a pose puts the frame's own object points from where the true pose puts them (a
+  // rotation about the object moves the camera more than what it sees).
+  const ScanBox box = given_box(orbit.scene);
+  auto point_error = [&](std::size_t index, const Rigid3d& T) {
+    const Frame f = orbit.frame(index);
+    double s2 = 0;
+    std::size_t m = 0;
+    for (int v = 0; v < f.height; v += 4)
+      for (int u = 0; u < f.width; u += 4) {
+        const float d = f.depth_m[std::size_t(v) * f.width + u];
+        if (!(d > 0)) continue;
+        const Vec3d p{(u - f.K.cx) / f.K.fx * d, (v - f.K.cy) / f.K.fy * d, double(d)};
+        if (!contains(box, orbit.poses[index] * p) || (box.T_world_box.inverse() * (orbit.poses[index] * p)).z < 0.01)
+          continue;  // the object only, not the table
+        const Vec3d e = T * p - orbit.poses[index] * p;
+        s2 += dot(e, e);
+        ++m;
+      }
+    return m ? std::sqrt(s2 / double(m)) : 0.0;
+  };
+  double before = 0, after = 0, plain_after = 0;
+  int n_before = 0, n_after = 0;
+  for (const auto& [index, T] : fused) {
+    const double e = point_error(index, T);
+    if (index >= 20) {
+      after += e;
+      Rigid3d reported = orbit.poses[index];
+      reported.t = reported.t + jump;
+      plain_after += point_error(index, reported);
+      ++n_after;
+    } else {
+      before += e;
+      ++n_before;
+    }
+  }
+  ASSERT_GT(n_after, 20);
+  ASSERT_GT(n_before, 10);
+  before /= n_before;
+  after /= n_after;
+  plain_after /= n_after;
+  std::printf("object points off by (rms, mm): %.2f before the jump, after it %.2f refined and %.2f as reported\n",
+              1e3 * before, 1e3 * after, 1e3 * plain_after);
+  EXPECT_LT(before, 0.0015);
+  EXPECT_LT(after, 0.5 * plain_after);
+  EXPECT_GT(st.mean_pose_correction_m, 0.002);
 }
 
 TEST(Session, EventJsonIsOneLine) {
