@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <vector>
 
+#include "common/pose_error.hpp"
 #include "common/test_util.hpp"
 #include "refine/refine.hpp"
 #include "scanforge/capture.hpp"
@@ -47,22 +48,15 @@ TEST(RefinePoseSim, ExactFramesAtTheirTruePosesStayThere) {
   for (const Frame& fr : frames) {
     const refine::PoseRefineResult r = refine::refine_pose(model, fr, fr.T_world_camera, pivot, ip);
     if (!r.refined) continue;
-    double s2 = 0;
     std::size_t m = 0;
-    for (int v = 0; v < fr.height; v += 4)
-      for (int u = 0; u < fr.width; u += 4) {
-        const float d = fr.depth_m[std::size_t(v) * fr.width + u];
-        if (!(d > 0)) continue;
-        const Vec3d p{(u - fr.K.cx) / fr.K.fx * d, (v - fr.K.cy) / fr.K.fy * d, double(d)};
-        const Vec3d w = fr.T_world_camera * p;
-        if (w.x < b.min.x || w.y < b.min.y || w.z < b.min.z || w.x > b.max.x || w.y > b.max.y || w.z > b.max.z)
-          continue;  // the table
-        const Vec3d e = r.T_world_camera * p - fr.T_world_camera * p;
-        s2 += dot(e, e);
-        ++m;
-      }
+    const double rms = sftest::point_rms_between(
+        fr, r.T_world_camera, fr.T_world_camera,
+        [&](const Vec3d& w) {  // the object's box, not the table
+          return w.x >= b.min.x && w.y >= b.min.y && w.z >= b.min.z && w.x <= b.max.x && w.y <= b.max.y &&
+                 w.z <= b.max.z;
+        },
+        &m);
     ASSERT_GT(m, 100u);
-    const double rms = std::sqrt(s2 / double(m));
     sum += rms;
     worst = std::max(worst, rms);
     ++n;

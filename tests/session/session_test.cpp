@@ -12,6 +12,7 @@
 #include <numeric>
 #include <thread>
 
+#include "common/pose_error.hpp"
 #include "common/test_util.hpp"
 #include "scanforge/error.hpp"
 #include "scanforge/mesh.hpp"
@@ -585,21 +586,10 @@ TEST(Session, RefinePosesRecoversAJumpInTheReportedTrajectory) {
   // rotation about the object moves the camera more than what it sees).
   const ScanBox box = given_box(orbit.scene);
   auto point_error = [&](std::size_t index, const Rigid3d& T) {
-    const Frame f = orbit.frame(index);
-    double s2 = 0;
-    std::size_t m = 0;
-    for (int v = 0; v < f.height; v += 4)
-      for (int u = 0; u < f.width; u += 4) {
-        const float d = f.depth_m[std::size_t(v) * f.width + u];
-        if (!(d > 0)) continue;
-        const Vec3d p{(u - f.K.cx) / f.K.fx * d, (v - f.K.cy) / f.K.fy * d, double(d)};
-        if (!contains(box, orbit.poses[index] * p) || (box.T_world_box.inverse() * (orbit.poses[index] * p)).z < 0.01)
-          continue;  // the object only, not the table
-        const Vec3d e = T * p - orbit.poses[index] * p;
-        s2 += dot(e, e);
-        ++m;
-      }
-    return m ? std::sqrt(s2 / double(m)) : 0.0;
+    const Rigid3d to_box = box.T_world_box.inverse();
+    return sftest::point_rms_between(orbit.frame(index), T, orbit.poses[index], [&](const Vec3d& w) {
+      return contains(box, w) && (to_box * w).z >= 0.01;  // the object only, not the table
+    });
   };
   double before = 0, after = 0, plain_after = 0;
   int n_before = 0, n_after = 0;
