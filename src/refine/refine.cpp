@@ -10,8 +10,9 @@
 // where they were.
 //
 // Outlier rejection walks each pixel's ray through the model (large steps in confident free
-// space, half-voxel steps near the surface) to the first confident + to - crossing: the depth
-// the model predicts. Residuals (measured minus predicted) give the frame's own robust spread
+// space, half-voxel steps near the surface, and a jump over every 8^3 block of cells where no
+// voxel is both confident and not positive, so that no sample there could end the walk) to the
+// first confident + to - crossing: the depth the model predicts. Residuals (measured minus predicted) give the frame's own robust spread
 // (median and MAD), so a frame that is noisier overall is judged by its own standard.
 #include "util/chebyshev.hpp"
 #include "refine/refine.hpp"
@@ -102,6 +103,27 @@ TsdfSampler::TsdfSampler(const TsdfVolume& v, double mu, float min_weight, bool 
     }
   });
   if (nx_ < 2 || ny_ < 2 || nz_ < 2) return;
+  // Blocks of 8^3 cells that may hold a confident sample with tsdf <= 0: the cells' corner
+  // voxels 8 b .. 8 b + 8 per axis.
+  bnx_ = (nx_ - 1 + 7) / 8;
+  bny_ = (ny_ - 1 + 7) / 8;
+  bnz_ = (nz_ - 1 + 7) / 8;
+  block_cross_.assign(std::size_t(bnx_) * bny_ * bnz_, 0);
+  tbb::parallel_for(tbb::blocked_range<int>(0, bnz_), [&](const tbb::blocked_range<int>& r) {
+    for (int bz = r.begin(); bz != r.end(); ++bz)
+      for (int z = 8 * bz; z <= std::min(nz_ - 1, 8 * bz + 8); ++z)
+        for (int y = 0; y < ny_; ++y) {
+          const Voxel* row = vox + v.index(0, y, z);
+          const int by_lo = y >= 1 ? (y - 1) / 8 : 0, by_hi = std::min(bny_ - 1, y / 8);  // blocks whose cells touch row y
+          for (int x = 0; x < nx_; ++x) {
+            if (row[x].weight < mw || !(row[x].tsdf <= 0)) continue;
+            const int bx_lo = x >= 1 ? (x - 1) / 8 : 0, bx_hi = std::min(bnx_ - 1, x / 8);
+            for (int by = by_lo; by <= by_hi; ++by)
+              for (int bx = bx_lo; bx <= bx_hi; ++bx)
+                block_cross_[std::size_t(bx) + std::size_t(bnx_) * (std::size_t(by) + std::size_t(bny_) * bz)] = 1;
+          }
+        }
+  });
   const std::size_t sy = std::size_t(nx_), sz = std::size_t(nx_) * std::size_t(ny_);
   auto bits64 = [&](std::size_t j) {  // bits j..j+63 of ok, j on a word boundary or not
     const std::size_t wj = j >> 6, sh = j & 63;
@@ -172,6 +194,26 @@ Sample TsdfSampler::at(Vec3d p) const { return sample<false, false>(p, nullptr);
 Sample TsdfSampler::at(Vec3d p, Vec3d& grad) const { return sample<true, false>(p, &grad); }
 Sample TsdfSampler::confident_at(Vec3d p) const {
   return has_cell_bits() ? sample<false, true>(p, nullptr) : sample<false, false>(p, nullptr);
+}
+
+double TsdfSampler::uncrossable_exit(Vec3d o, Vec3d dir, double t) const {
+  if (block_cross_.empty()) return t;
+  const Vec3d p = o + dir * t;
+  const double g[3] = {(p.x - origin_.x) / vs_, (p.y - origin_.y) / vs_, (p.z - origin_.z) / vs_};
+  if (!(g[0] >= 0) || !(g[1] >= 0) || !(g[2] >= 0)) return t;
+  const int ix = int(g[0]), iy = int(g[1]), iz = int(g[2]);
+  if (ix + 1 >= nx_ || iy + 1 >= ny_ || iz + 1 >= nz_) return t;
+  const int b[3] = {ix / 8, iy / 8, iz / 8};
+  if (block_cross_[std::size_t(b[0]) + std::size_t(bnx_) * (std::size_t(b[1]) + std::size_t(bny_) * b[2])]) return t;
+  const double o3[3] = {o.x, o.y, o.z}, d3[3] = {dir.x, dir.y, dir.z}, org[3] = {origin_.x, origin_.y, origin_.z};
+  double te = std::numeric_limits<double>::infinity();
+  for (int a = 0; a < 3; ++a) {
+    if (d3[a] > 0)
+      te = std::min(te, (org[a] + vs_ * (8.0 * b[a] + 8) - o3[a]) / d3[a]);
+    else if (d3[a] < 0)
+      te = std::min(te, (org[a] + vs_ * (8.0 * b[a]) - o3[a]) / d3[a]);
+  }
+  return std::isfinite(te) && te > t ? te : t;
 }
 
 bool TsdfSampler::inside(Vec3d p, double margin) const {
@@ -288,7 +330,9 @@ OutlierStats reject_outliers(const TsdfSampler& model, Frame& f, const Integrati
   const Rigid3d& T = f.T_world_camera;
   // The model's own threshold: cells below it are answered without reading voxels.
   const bool bits = model.has_cell_bits() && prm.min_weight == model.min_weight();
+  std::atomic<std::size_t> samples{0};
   tbb::parallel_for(tbb::blocked_range<int>(0, f.height), [&](const tbb::blocked_range<int>& rows) {
+    std::size_t taken = 0;
     for (int v = rows.begin(); v < rows.end(); ++v)
       for (int u = 0; u < f.width; ++u) {
         const std::size_t i = std::size_t(v) * f.width + u;
@@ -304,7 +348,15 @@ OutlierStats reject_outliers(const TsdfSampler& model, Frame& f, const Integrati
         bool prev_free = false, found = false;
         double t_cross = 0;
         for (int step = 0; step < 100000 && t <= t_end; ++step) {
+          if (bits) {
+            // Samples that cannot end the march are skipped: the ray jumps to half a voxel before
+            // it leaves a block where no sample is confident and not positive, and the sample
+            // there sets the state the next block is entered with.
+            const double land = model.uncrossable_exit(T.t, dir, t) - 0.5 * vs;
+            if (land > t + vs) t = land;
+          }
           const Vec3d p = T.t + dir * t;
+          ++taken;
           const Sample s = bits ? model.confident_at(p) : model.at(p);
           if (s.weight >= prm.min_weight) {
             if (s.tsdf <= 0 && prev_free) {
@@ -330,7 +382,9 @@ OutlierStats reject_outliers(const TsdfSampler& model, Frame& f, const Integrati
           if (s.weight >= prm.min_weight && s.tsdf > 0.5f) kind[i] = kFree;
         }
       }
+    samples += taken;
   });
+  st.samples = samples.load();
   // The frame's own spread: median and MAD of the residuals within the truncation band.
   std::vector<float> r;
   for (std::size_t i = 0; i < n; ++i)

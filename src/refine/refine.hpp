@@ -52,6 +52,11 @@ class TsdfSampler {
   /// constructor) without reading the voxels. What a ray march asks most often: most of its
   /// samples fall where the model has too little evidence.
   Sample confident_at(Vec3d p) const;
+  /// With the cell bits: when no sample in the 8^3 block of cells holding o + t dir can be
+  /// confident with tsdf <= 0 (no voxel of the block and its +1 layer is both confident and not
+  /// positive), the parameter at which the ray leaves that block, so that a march looking for
+  /// the first confident crossing may jump there; otherwise (and without the cell bits) t.
+  double uncrossable_exit(Vec3d o, Vec3d dir, double t) const;
 
  private:
   const TsdfVolume& vol_;
@@ -62,6 +67,10 @@ class TsdfSampler {
   /// Bit x + nx (y + ny z): every voxel of the cell (x..x+1, y..y+1, z..z+1) has a weight not
   /// below min_w_ (a NaN weight counts as enough, as in at()'s minimum).
   std::vector<std::uint64_t> cell_ok_;
+  /// Per 8^3 block of cells (x fastest, bnx_ x bny_ x bnz_): 1 when a voxel of its cells is
+  /// confident (as in cell_ok_) with tsdf <= 0, so that a sample there may end a march.
+  std::vector<std::uint8_t> block_cross_;
+  int bnx_ = 0, bny_ = 0, bnz_ = 0;
   template <bool kGradient, bool kCheckBits>
   Sample sample(Vec3d p, Vec3d* gradient) const;
 };
@@ -100,6 +109,7 @@ struct OutlierStats {
   std::size_t rejected = 0;
   double offset_m = 0;         ///< median residual (measured minus model depth)
   double threshold_m = 0;
+  std::size_t samples = 0;     ///< model samples the rays' marches took
 };
 
 /// Sets to 0 the depth of every pixel of `frame` that the model contradicts: its measured

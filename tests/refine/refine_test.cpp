@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <functional>
 #include <limits>
 #include <memory>
@@ -207,6 +208,10 @@ TEST(RejectOutliers, TheCellBitsGiveTheSameAnswerAsReadingEveryVoxel) {
   EXPECT_EQ(sa.judged, sb.judged);
   EXPECT_EQ(sa.rejected, sb.rejected);
   EXPECT_GT(sa.rejected, 0u);
+  // The bits also let the march jump over blocks where no sample can end it (the confident
+  // free space in front of the wall): fewer samples for the same answers.
+  std::printf("march samples: %zu with the bits, %zu reading every voxel\n", sa.samples, sb.samples);
+  EXPECT_LT(2 * sa.samples, sb.samples);
 }
 
 TEST(DropDepthEdges, DropsWhatLiesWithinTheRadiusOfADiscontinuity) {
