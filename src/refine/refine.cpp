@@ -83,7 +83,7 @@ bool usable_depth(float d, const IntegrationParams& ip) { return d >= ip.min_dep
 // Sampler
 
 TsdfSampler::TsdfSampler(const TsdfVolume& v, double mu, float min_weight, bool cell_bits)
-    : vol_(v), mu_(mu), vs_(v.geometry().voxel_size_m), min_w_(min_weight), origin_(v.geometry().origin_m),
+    : vol_(v), mu_(mu), vs_(v.geometry().voxel_size_m), inv_vs_(1.0 / v.geometry().voxel_size_m), min_w_(min_weight), origin_(v.geometry().origin_m),
       nx_(v.geometry().nx), ny_(v.geometry().ny), nz_(v.geometry().nz) {
   if (!cell_bits) return;
   // Per voxel first (bit set: weight not below min_w_), then per cell: the AND of its two
@@ -216,6 +216,25 @@ double TsdfSampler::uncrossable_exit(Vec3d o, Vec3d dir, double t) const {
   return std::isfinite(te) && te > t ? te : t;
 }
 
+void TsdfSampler::prefetch(Vec3d p, bool cell_bits) const {
+  // The cell from a multiplication rather than sample()'s division (cheaper, and a cell off by
+  // one at a rounding boundary only prefetches a neighbour). The voxels are asked for even
+  // where the cell bit will say that the sample does not read them: waiting for the bit here
+  // would cost the latency this hides.
+  const double gx = (p.x - origin_.x) * inv_vs_, gy = (p.y - origin_.y) * inv_vs_, gz = (p.z - origin_.z) * inv_vs_;
+  if (!(gx >= 0) || !(gy >= 0) || !(gz >= 0)) return;
+  const int ix = int(gx), iy = int(gy), iz = int(gz);
+  if (ix + 1 >= nx_ || iy + 1 >= ny_ || iz + 1 >= nz_) return;
+  const std::size_t i = vol_.index(ix, iy, iz);
+  if (cell_bits && !cell_ok_.empty()) __builtin_prefetch(&cell_ok_[i >> 6]);
+  const Voxel* c = vol_.data() + i;
+  const std::size_t sy = std::size_t(nx_), sz = std::size_t(nx_) * std::size_t(ny_);
+  for (const std::size_t o : {std::size_t(0), sy, sz, sy + sz}) {
+    __builtin_prefetch(c + o);
+    __builtin_prefetch(c + o + 1);
+  }
+}
+
 bool TsdfSampler::inside(Vec3d p, double margin) const {
   return p.x >= origin_.x + margin && p.y >= origin_.y + margin && p.z >= origin_.z + margin &&
          p.x <= origin_.x + (nx_ - 1) * vs_ - margin && p.y <= origin_.y + (ny_ - 1) * vs_ - margin &&
@@ -331,57 +350,113 @@ OutlierStats reject_outliers(const TsdfSampler& model, Frame& f, const Integrati
   // The model's own threshold: cells below it are answered without reading voxels.
   const bool bits = model.has_cell_bits() && prm.min_weight == model.min_weight();
   std::atomic<std::size_t> samples{0};
+  // Each ray's march is a chain of dependent samples, most of them cache misses in a volume
+  // far larger than the cache, so the rays of a row range are marched kLanes at a time, one
+  // step each in turn: a step ends by prefetching the voxels of its ray's next sample, which
+  // arrive while the other lanes take theirs. Every ray takes exactly the samples, in exactly
+  // the order, that a march on its own would.
+  constexpr int kLanes = 8;
+  struct Ray {
+    std::size_t i = 0;
+    Vec3d dir{}, p{};
+    double t = 0, t1 = 0, t_end = 0, t_prev = 0, s_prev = 0;
+    float d = 0;
+    int step = 0;
+    bool prev_free = false, final = false;  // final: the last sample, at the measured depth
+  };
   tbb::parallel_for(tbb::blocked_range<int>(0, f.height), [&](const tbb::blocked_range<int>& rows) {
     std::size_t taken = 0;
-    for (int v = rows.begin(); v < rows.end(); ++v)
-      for (int u = 0; u < f.width; ++u) {
-        const std::size_t i = std::size_t(v) * f.width + u;
+    const std::size_t last = std::size_t(rows.end()) * f.width;
+    std::size_t next_pixel = std::size_t(rows.begin()) * f.width;
+    // Starts the ray of the next pixel whose depth is usable and whose ray meets the model's
+    // box in front of that depth; false when the range has none left.
+    auto start = [&](Ray& r) {
+      for (; next_pixel < last; ++next_pixel) {
+        const std::size_t i = next_pixel;
         const float d = f.depth_m[i];
         if (!usable_depth(d, ip)) continue;
+        const int u = int(i % std::size_t(f.width)), v = int(i / std::size_t(f.width));
         const Vec3d dir = T.R * Vec3d{(u - f.K.cx) / f.K.fx, (v - f.K.cy) / f.K.fy, 1.0};
         double t0, t1;
         if (!model.clip_ray(T.t, dir, t0, t1)) continue;
         t0 = std::max(t0, ip.min_depth_m);
         if (d + mu < t0 || t1 < t0) continue;  // the point is in front of the model's box
-        const double t_end = std::min(t1, double(d) + mu);
-        double t = t0, t_prev = 0, s_prev = 0;
-        bool prev_free = false, found = false;
-        double t_cross = 0;
-        for (int step = 0; step < 100000 && t <= t_end; ++step) {
-          if (bits) {
-            // Samples that cannot end the march are skipped: the ray jumps to half a voxel before
-            // it leaves a block where no sample is confident and not positive, and the sample
-            // there sets the state the next block is entered with.
-            const double land = model.uncrossable_exit(T.t, dir, t) - 0.5 * vs;
-            if (land > t + vs) t = land;
-          }
-          const Vec3d p = T.t + dir * t;
-          ++taken;
-          const Sample s = bits ? model.confident_at(p) : model.at(p);
-          if (s.weight >= prm.min_weight) {
-            if (s.tsdf <= 0 && prev_free) {
-              t_cross = t_prev + (t - t_prev) * s_prev / (s_prev - double(s.tsdf));
-              found = true;
-              break;
-            }
-            prev_free = s.tsdf > 0;
-            s_prev = s.tsdf;
-            t_prev = t;
-            t += prev_free ? std::max(0.5 * vs, 0.5 * double(s.tsdf) * mu) : 0.5 * vs;
-          } else {
-            prev_free = false;
-            t += vs;
-          }
-        }
-        if (found) {
-          kind[i] = kResidual;
-          residual[i] = float(d - t_cross);
-          predicted[i] = float(t_cross);
-        } else if (d <= t1) {
-          const Sample s = model.at(T.t + dir * double(d));
-          if (s.weight >= prm.min_weight && s.tsdf > 0.5f) kind[i] = kFree;
-        }
+        r = Ray{};
+        r.i = i;
+        r.dir = dir;
+        r.d = d;
+        r.t = t0;
+        r.t1 = t1;
+        r.t_end = std::min(t1, double(d) + mu);
+        ++next_pixel;
+        return true;
       }
+      return false;
+    };
+    // Places the ray's next sample (after the block jump) and prefetches it; false when the
+    // march has ended without a crossing.
+    auto place = [&](Ray& r) {
+      if (!(r.step < 100000 && r.t <= r.t_end)) return false;
+      if (bits) {
+        // Samples that cannot end the march are skipped: the ray jumps to half a voxel before
+        // it leaves a block where no sample is confident and not positive, and the sample
+        // there sets the state the next block is entered with.
+        const double land = model.uncrossable_exit(T.t, r.dir, r.t) - 0.5 * vs;
+        if (land > r.t + vs) r.t = land;
+      }
+      r.p = T.t + r.dir * r.t;
+      model.prefetch(r.p, bits);
+      return true;
+    };
+    // The end of a ray without a crossing: its depth is free space if the model says so there.
+    auto place_final = [&](Ray& r) {
+      if (!(r.d <= r.t1)) return false;
+      r.final = true;
+      r.p = T.t + r.dir * double(r.d);
+      model.prefetch(r.p, false);
+      return true;
+    };
+    // Takes the ray's pending sample; false when the ray is done.
+    auto take = [&](Ray& r) {
+      if (r.final) {
+        const Sample s = model.at(r.p);
+        if (s.weight >= prm.min_weight && s.tsdf > 0.5f) kind[r.i] = kFree;
+        return false;
+      }
+      ++taken;
+      const Sample s = bits ? model.confident_at(r.p) : model.at(r.p);
+      if (s.weight >= prm.min_weight) {
+        if (s.tsdf <= 0 && r.prev_free) {
+          const double t_cross = r.t_prev + (r.t - r.t_prev) * r.s_prev / (r.s_prev - double(s.tsdf));
+          kind[r.i] = kResidual;
+          residual[r.i] = float(r.d - t_cross);
+          predicted[r.i] = float(t_cross);
+          return false;
+        }
+        r.prev_free = s.tsdf > 0;
+        r.s_prev = s.tsdf;
+        r.t_prev = r.t;
+        r.t += r.prev_free ? std::max(0.5 * vs, 0.5 * double(s.tsdf) * mu) : 0.5 * vs;
+      } else {
+        r.prev_free = false;
+        r.t += vs;
+      }
+      ++r.step;
+      return place(r) || place_final(r);
+    };
+    // A lane's next ray with its first sample placed; false when the range is exhausted.
+    auto refill = [&](Ray& r) {
+      while (start(r))
+        if (place(r) || place_final(r)) return true;
+      return false;
+    };
+    Ray lane[kLanes];
+    bool busy[kLanes];
+    int active = 0;
+    for (int k = 0; k < kLanes; ++k) active += busy[k] = refill(lane[k]);
+    while (active > 0)
+      for (int k = 0; k < kLanes; ++k)
+        if (busy[k] && !take(lane[k]) && !(busy[k] = refill(lane[k]))) --active;
     samples += taken;
   });
   st.samples = samples.load();

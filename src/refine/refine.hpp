@@ -57,10 +57,13 @@ class TsdfSampler {
   /// positive), the parameter at which the ray leaves that block, so that a march looking for
   /// the first confident crossing may jump there; otherwise (and without the cell bits) t.
   double uncrossable_exit(Vec3d o, Vec3d dir, double t) const;
+  /// Asks the cache for the voxels a sample at p will read and, with `cell_bits`, for its
+  /// cell bit (a hint: no effect on any answer).
+  void prefetch(Vec3d p, bool cell_bits) const;
 
  private:
   const TsdfVolume& vol_;
-  double mu_, vs_;
+  double mu_, vs_, inv_vs_;
   float min_w_;
   Vec3d origin_;
   int nx_, ny_, nz_;
