@@ -131,7 +131,9 @@ TEST(Cli, EvidenceColorsMarkWhatTheScanMeasuredAndWhatItGuessed) {
   EXPECT_EQ(count[scanforge::evidence_color(VertexEvidence::unobserved)] > 0, unobserved > 0);
   const double inferred = j["closure"]["inferred_m2"].get<double>();
   EXPECT_GE(inferred, 0.0);
-  if (inferred > 0) EXPECT_GT(count[scanforge::evidence_color(VertexEvidence::inferred)], 0u);
+  if (inferred > 0) {
+    EXPECT_GT(count[scanforge::evidence_color(VertexEvidence::inferred)], 0u);
+  }
   EXPECT_LE(unobserved + inferred + box, j["mesh"]["area_m2"].get<double>());
   EXPECT_GT(box, 0.0);  // the flat base where the box cuts the feet
   EXPECT_GT(count[scanforge::evidence_color(VertexEvidence::box)], 0u);

@@ -696,7 +696,7 @@ TEST(HostileCorpus, EveryMalformedFileGivesACleanErrorNamingIt) {
       EXPECT_FALSE(fs::exists(out)) << "an output file was written";
       // `scan` records a failed scan in its report (by design); if there is one, it is complete.
       if (fs::exists(scan_report)) {
-        EXPECT_NO_THROW((void)nlohmann::json::parse(read(scan_report))) << "partial scan report";
+        EXPECT_TRUE(nlohmann::json::accept(read(scan_report))) << "partial scan report";
         fs::remove(scan_report);
       }
       EXPECT_TRUE(!fs::exists(sim) || fs::is_empty(sim)) << "simulate left a capture";

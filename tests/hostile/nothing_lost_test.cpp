@@ -499,7 +499,7 @@ TEST(NothingLost, SuccessfulReconstructReplacesEveryOutput) {
   for (const auto& [p, old] : o.keep.files) EXPECT_NE(read(p), old) << p << " was not replaced";
   EXPECT_GT(fs::file_size(o.mesh), 84u);
   EXPECT_EQ(read(o.npy).substr(0, 6), "\x93NUMPY");
-  EXPECT_NO_THROW((void)nlohmann::json::parse(read(o.sidecar)));
+  EXPECT_TRUE(nlohmann::json::accept(read(o.sidecar))) << "the sidecar is not JSON";
   EXPECT_EQ(nlohmann::json::parse(read(o.report))["output"].get<std::string>(), o.mesh.string());
   EXPECT_TRUE(leftovers(out.path()).empty()) << leftovers(out.path()).front();
 }
