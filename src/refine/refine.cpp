@@ -83,8 +83,8 @@ bool usable_depth(float d, const IntegrationParams& ip) { return d >= ip.min_dep
 // Sampler
 
 TsdfSampler::TsdfSampler(const TsdfVolume& v, double mu, float min_weight, bool cell_bits)
-    : vol_(v), mu_(mu), vs_(v.geometry().voxel_size_m), inv_vs_(1.0 / v.geometry().voxel_size_m), min_w_(min_weight), origin_(v.geometry().origin_m),
-      nx_(v.geometry().nx), ny_(v.geometry().ny), nz_(v.geometry().nz) {
+    : vol_(v), mu_(mu), vs_(v.geometry().voxel_size_m), inv_vs_(1.0 / vs_), min_w_(min_weight),
+      origin_(v.geometry().origin_m), nx_(v.geometry().nx), ny_(v.geometry().ny), nz_(v.geometry().nz) {
   if (!cell_bits) return;
   // Per voxel first (bit set: weight not below min_w_), then per cell: the AND of its two
   // voxel rows in each of y and z, and of each bit with its +x neighbour. Rows of nx bits are

@@ -3,6 +3,7 @@
 // depth-edge filter against a brute-force oracle, and pose refinement on a corner of three
 // walls (every degree of freedom constrained) from a perturbed start.
 #include <gtest/gtest.h>
+#include <tbb/task_arena.h>
 
 #include <algorithm>
 #include <cmath>
@@ -212,6 +213,42 @@ TEST(RejectOutliers, TheCellBitsGiveTheSameAnswerAsReadingEveryVoxel) {
   // free space in front of the wall): fewer samples for the same answers.
   std::printf("march samples: %zu with the bits, %zu reading every voxel\n", sa.samples, sb.samples);
   EXPECT_LT(2 * sa.samples, sb.samples);
+}
+
+TEST(RejectOutliers, EachRayMarchesAsIfAlone) {
+  // The rays are marched several at a time, interleaved step by step: each must take the
+  // samples a march of its own would, whatever rays share its turn. Sample counts add up over
+  // frames of one pixel each, and the whole frame's answers do not depend on the thread count
+  // (which changes how the rows are split and so which rays march together).
+  const WallScene scene;
+  const TsdfSampler model(scene.volume, kMu, 3.0f);
+  Frame a = blank_frame(Rigid3d{rotation_from_vector({-0.04, 0.15, 0.03}), {-0.01, 0.01, -0.01}});
+  std::mt19937 rng(12);
+  std::uniform_real_distribution<double> depth(0.2, 0.55);
+  for (float& d : a.depth_m) d = float(depth(rng));
+  std::size_t alone = 0;
+  for (std::size_t i = 0; i < a.depth_m.size(); ++i) {
+    Frame one = blank_frame(a.T_world_camera);
+    one.depth_m[i] = a.depth_m[i];
+    alone += refine::reject_outliers(model, one, scene.ip).samples;
+  }
+  auto run = [&](int threads, Frame& f, std::vector<float>& carve) {
+    tbb::task_arena arena(threads);
+    refine::OutlierStats st;
+    arena.execute([&] { st = refine::reject_outliers(model, f, scene.ip, {}, &carve); });
+    return st;
+  };
+  Frame b = a, c = a;
+  std::vector<float> cb, cc;
+  const refine::OutlierStats sb = run(1, b, cb), sc = run(3, c, cc);
+  EXPECT_EQ(sb.samples, alone);
+  EXPECT_EQ(sc.samples, alone);
+  EXPECT_GT(sb.rejected, 0u);
+  EXPECT_EQ(b.depth_m, c.depth_m);
+  EXPECT_EQ(cb, cc);
+  EXPECT_EQ(sb.judged, sc.judged);
+  EXPECT_EQ(sb.rejected, sc.rejected);
+  EXPECT_EQ(sb.threshold_m, sc.threshold_m);
 }
 
 TEST(DropDepthEdges, DropsWhatLiesWithinTheRadiusOfADiscontinuity) {
