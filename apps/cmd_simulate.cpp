@@ -109,6 +109,9 @@ void register_fn(CLI::App& app) {
       std::printf("object box  %.4f,%.4f,%.4f,%.4f,%.4f,%.4f (world metres, +Y up)\n", b.min.x, b.min.y, b.min.z,
                   b.max.x, b.max.y, b.max.z);
       if (a->o.table) std::printf("table top   y = %.4f m\n", r.table_height_m);
+      const Box3d& v = r.suggested_box;
+      std::printf("volume box  --box=%.4f,%.4f,%.4f,%.4f,%.4f,%.4f (for reconstruct and scan)\n", v.min.x, v.min.y,
+                  v.min.z, v.max.x, v.max.y, v.max.z);
       std::printf("known answers in %s/scanforge_sim.json (ground truth mesh: ground_truth.ply)\n", a->out.c_str());
     }
     return 0;

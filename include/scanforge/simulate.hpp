@@ -64,6 +64,10 @@ std::vector<std::string> measured_noise_parameter_names();
 struct SimulateReport {
   int frames_written = 0;
   Box3d object_box_world;        ///< the placed object's bounds, world frame (metres)
+  /// A volume box for reconstruction (`reconstruct --box`, ReconstructOptions::box): the object's
+  /// box with 2 cm margins whose bottom face, with a table, sits 1 mm above the table top, so the
+  /// mesh gets a flat base and none of the table (scanforge_sim.json's "suggested_box").
+  Box3d suggested_box;
   double table_height_m = 0;     ///< world y of the table surface (ARKit world, +Y up)
   std::size_t triangles_seen = 0;  ///< object triangles hit by a depth ray in at least one frame
 };

@@ -175,10 +175,16 @@ void fsync_folder(const fs::path& dir) {
 /// "compare_clip_box" is the box `scanforge compare --clip-box` should count samples in: the
 /// same, but starting 3 mm above the table, so that neither the reconstruction's flat base (the
 /// cut at the box's bottom face) nor the ground truth's contact with the table is judged.
+static Box3d suggested_box(const sim::Scene& scene, const SimulateOptions& o) {
+  const Box3d b = scene.object_box_world;
+  const double m = 0.02;
+  return {{b.min.x - m, o.table ? b.min.y + 0.001 : b.min.y - m, b.min.z - m}, b.max + Vec3d{m, m, m}};
+}
+
 static std::string truth_json(const sim::Scene& scene, const SimulateOptions& o, double radius,
                               const std::vector<double>& pitches, std::size_t seen) {
-  const Box3d b = scene.object_box_world;
-  const double m = 0.02, base = b.min.y + 0.001, clip = b.min.y + 0.003;
+  const Box3d b = scene.object_box_world, v = suggested_box(scene, o);
+  const double m = 0.02, clip = b.min.y + 0.003;
   std::string pitch_list, overrides;
   for (std::size_t i = 0; i < o.noise_overrides.size(); ++i)
     overrides += fmt::format("{}\"{}\": {}", i ? ", " : "", o.noise_overrides[i].first, o.noise_overrides[i].second);
@@ -193,7 +199,7 @@ static std::string truth_json(const sim::Scene& scene, const SimulateOptions& o,
       "  \"orbit_radius_m\": {:.4f},\n  \"pitch_deg\": [{}],\n  \"arc_deg\": {},\n  \"speed_wobble\": {},\n"
       "  \"object_triangles\": {},\n  \"object_triangles_seen\": {},\n  \"noise_overrides\": {{{}}},\n  \"color\": {}\n}}\n",
       b.min.x, b.min.y, b.min.z, b.max.x, b.max.y, b.max.z, o.table ? "true" : "false", b.min.y,
-      b.min.x - m, o.table ? base : b.min.y - m, b.min.z - m, b.max.x + m, b.max.y + m, b.max.z + m,
+      v.min.x, v.min.y, v.min.z, v.max.x, v.max.y, v.max.z,
       b.min.x - m, o.table ? clip : b.min.y - m, b.min.z - m, b.max.x + m, b.max.y + m, b.max.z + m, o.size_m,
       o.frames, kRateHz, o.seed, o.noise_profile == NoiseProfile::plain ? "plain" : "measured", o.noise_scale,
       o.pose_noise_scale, radius, pitch_list, o.arc_deg, o.speed_wobble, scene.object_world.triangles.size(), seen, overrides,
@@ -371,6 +377,7 @@ SimulateReport simulate_capture(const Mesh& mesh, const fs::path& out_dir, const
   SimulateReport report;
   report.frames_written = options.frames;
   report.object_box_world = box;
+  report.suggested_box = suggested_box(scene, options);
   report.table_height_m = scene.table_height_m;
   report.triangles_seen = triangles_seen;
   return report;

@@ -45,20 +45,12 @@ SimCapture simulated(const sftest::TempDir& tmp, const std::string& name, bool c
   return c;
 }
 
-Box3d object_box(const SimCapture& c) {
-  Box3d b = c.truth.object_box_world;
-  const double m = 0.02;
-  b.min = b.min - Vec3d{m, 0, m};
-  b.min.y += 0.001;  // the box's bottom just above the table, as scanforge_sim.json suggests
-  b.max = b.max + Vec3d{m, m, m};
-  return b;
-}
 
 ReconstructOptions colour_options(const SimCapture& c, const fs::path& out) {
   ReconstructOptions o;
   o.input = c.dir;
   o.output = out;
-  o.box = object_box(c);
+  o.box = c.truth.suggested_box;
   o.world_frame = true;
   o.color = true;
   o.reject_outliers = false;  // colour does not depend on it; keeps the test fast

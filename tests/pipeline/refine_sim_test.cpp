@@ -25,10 +25,7 @@ TEST(RefinePoseSim, ExactFramesAtTheirTruePosesStayThere) {
   so.seed = 3;
   so.noise_scale = 0;
   const SimulateReport truth = simulate_capture(read_mesh(sftest::source_dir() / "data" / "spot.obj"), tmp / "cap", so);
-  Box3d b = truth.object_box_world;
-  b.min = b.min - Vec3d{0.02, 0, 0.02};
-  b.min.y += 0.001;
-  b.max = b.max + Vec3d{0.02, 0.02, 0.02};
+  const Box3d b = truth.suggested_box;
   IntegrationParams ip;
   ip.truncation_m = 0.008;
   auto integ = make_integrator(geometry_for_box(b, 0.002, std::size_t(1) << 30), ip, Device::cpu);

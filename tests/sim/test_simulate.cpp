@@ -212,7 +212,11 @@ TEST(Simulate, WritesAStrayScannerFolder) {
   for (int k = 0; k < 3; ++k) {
     EXPECT_LE(box[k], r.object_box_world.min[k] + 0.0011);  // the base face may sit 1 mm above the table
     EXPECT_GT(box[3 + k], r.object_box_world.max[k]);
+    // The report's box is the one the file suggests (written with four decimals).
+    EXPECT_NEAR(box[k], r.suggested_box.min[k], 5.1e-5);
+    EXPECT_NEAR(box[3 + k], r.suggested_box.max[k], 5.1e-5);
   }
+  EXPECT_NEAR(r.suggested_box.min.y, r.table_height_m + 0.001, 1e-9);  // just above the table top
   // Visible truth: a non-empty subset of the truth's triangles.
   const Mesh gt = read_mesh(out / "ground_truth.ply"), vis = read_mesh(out / "ground_truth_visible.ply");
   EXPECT_GT(vis.triangles.size(), 0u);
