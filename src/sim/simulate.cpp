@@ -168,6 +168,14 @@ void fsync_folder(const fs::path& dir) {
 
 }  // namespace
 
+/// SimulateReport::suggested_box: the object's box with 2 cm margins, its bottom face 1 mm
+/// above the table top when there is a table.
+static Box3d suggested_box(const sim::Scene& scene, const SimulateOptions& o) {
+  const Box3d b = scene.object_box_world;
+  const double m = 0.02;
+  return {{b.min.x - m, o.table ? b.min.y + 0.001 : b.min.y - m, b.min.z - m}, b.max + Vec3d{m, m, m}};
+}
+
 /// Known answers beside the capture (not part of the Stray layout, ignored by readers):
 /// the placed object's box, the table height, and a volume box for `reconstruct --box` that
 /// encloses the object with a margin and whose bottom face sits 1 mm above the table top, so
@@ -175,12 +183,6 @@ void fsync_folder(const fs::path& dir) {
 /// "compare_clip_box" is the box `scanforge compare --clip-box` should count samples in: the
 /// same, but starting 3 mm above the table, so that neither the reconstruction's flat base (the
 /// cut at the box's bottom face) nor the ground truth's contact with the table is judged.
-static Box3d suggested_box(const sim::Scene& scene, const SimulateOptions& o) {
-  const Box3d b = scene.object_box_world;
-  const double m = 0.02;
-  return {{b.min.x - m, o.table ? b.min.y + 0.001 : b.min.y - m, b.min.z - m}, b.max + Vec3d{m, m, m}};
-}
-
 static std::string truth_json(const sim::Scene& scene, const SimulateOptions& o, double radius,
                               const std::vector<double>& pitches, std::size_t seen) {
   const Box3d b = scene.object_box_world, v = suggested_box(scene, o);

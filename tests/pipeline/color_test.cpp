@@ -45,7 +45,6 @@ SimCapture simulated(const sftest::TempDir& tmp, const std::string& name, bool c
   return c;
 }
 
-
 ReconstructOptions colour_options(const SimCapture& c, const fs::path& out) {
   ReconstructOptions o;
   o.input = c.dir;
