@@ -93,6 +93,10 @@ struct PoseResult {
 PoseResult pose_from_quaternion(double qx, double qy, double qz, double qw, double tx, double ty, double tz);
 /// Pose from a row-major 4x4 matrix.
 PoseResult pose_from_matrix(const double m[16]);
+/// `T` as computed from finite inputs (an axis-angle rotation, say), checked: a non-finite
+/// entry (an overflow on the way) is non_finite_pose, a rotation that is not rigid
+/// non_rigid_rotation.
+PoseResult checked_pose(const Rigid3d& T);
 /// Rotation matrix for the GL->CV camera flip: T_cv = T_gl * diag(1, -1, -1, 1).
 Rigid3d gl_to_cv(const Rigid3d& T_world_camera_gl);
 /// pose_from_matrix of a row-major 4x4 c2w with GL camera axes, returned with CV axes.

@@ -73,6 +73,18 @@ PoseResult pose_from_matrix(const double m[16]) {
   return out;
 }
 
+PoseResult checked_pose(const Rigid3d& T) {
+  PoseResult out;
+  out.T = T;
+  const double v[12] = {T.R.m[0][0], T.R.m[0][1], T.R.m[0][2], T.R.m[1][0], T.R.m[1][1], T.R.m[1][2],
+                        T.R.m[2][0], T.R.m[2][1], T.R.m[2][2], T.t.x,       T.t.y,       T.t.z};
+  if (!all_finite(v, 12))
+    out.bad = SkipReason::non_finite_pose;
+  else if (!is_rigid(T.R))
+    out.bad = SkipReason::non_rigid_rotation;
+  return out;
+}
+
 Rigid3d gl_to_cv(const Rigid3d& T) {
   // Right-multiplying by diag(1, -1, -1) negates the camera's y and z axes (columns 1 and 2).
   Rigid3d out = T;

@@ -4,6 +4,8 @@
 // trajectory or intrinsics file named in its error.
 #include <gtest/gtest.h>
 
+#include <cmath>
+
 #include "capture/scene_fixtures.hpp"
 
 namespace {
@@ -74,6 +76,22 @@ TEST(ArkitScenes, MalformedFilesNameTheFile) {
   auto src = open_capture(dir.path());
   EXPECT_EQ(src->info().skipped.at(SkipReason::non_finite_pose), 1u);
   EXPECT_EQ(src->info().frames_usable, 2u);
+  // Finite numbers whose rotation overflows (|r|^2 of 1e275 is infinite): skipped the same way,
+  // not returned with a NaN rotation (found by the arkitscenes_traj fuzz target).
+  fx.write(dir.path());
+  {
+    std::string s = sftest::read_bytes(traj);
+    const auto at = s.find('\n') + 1;
+    const auto sp = s.find(' ', at);
+    s.replace(sp, s.find(' ', sp + 1) - sp, " -1e275");
+    sftest::write_text(traj, s);
+  }
+  auto huge = open_capture(dir.path());
+  EXPECT_EQ(huge->info().skipped.at(SkipReason::non_finite_pose), 1u);
+  EXPECT_EQ(huge->info().frames_usable, 2u);
+  Frame f;
+  while (huge->next(f))
+    for (const auto& row : f.T_world_camera.R.m) EXPECT_TRUE(std::isfinite(row[0] + row[1] + row[2]));
   fx.write(dir.path());
 
   const auto pin = dir / ("lowres_wide_intrinsics/" + fx.vid + "_" + fx.ts[1] + ".pincam");
