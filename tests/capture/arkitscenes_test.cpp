@@ -64,34 +64,26 @@ TEST(ArkitScenes, MalformedFilesNameTheFile) {
                                    {good + "nan 0.1 0.2 0.3 1 2 3\n", ":4: ", "timestamp"}});
   std::filesystem::remove(traj);
   expect_error(open, ErrorKind::invalid_input, {t, "file not found"});
-  // NaN in a pose: that frame is skipped and counted.
-  fx.write(dir.path());
-  {
+  // A pose that cannot be used: frame 1's line with its first rotation component replaced.
+  // Its frame is skipped and counted, and no frame comes back with a non-finite rotation.
+  auto expect_skipped_with_rx = [&](const std::string& rx) {
+    fx.write(dir.path());
     std::string s = sftest::read_bytes(traj);
     const auto at = s.find('\n') + 1;  // second line = frame 1
     const auto sp = s.find(' ', at);
-    s.replace(sp, s.find(' ', sp + 1) - sp, " nan");
+    s.replace(sp, s.find(' ', sp + 1) - sp, " " + rx);
     sftest::write_text(traj, s);
-  }
-  auto src = open_capture(dir.path());
-  EXPECT_EQ(src->info().skipped.at(SkipReason::non_finite_pose), 1u);
-  EXPECT_EQ(src->info().frames_usable, 2u);
+    auto src = open_capture(dir.path());
+    EXPECT_EQ(src->info().skipped.at(SkipReason::non_finite_pose), 1u) << rx;
+    EXPECT_EQ(src->info().frames_usable, 2u) << rx;
+    Frame f;
+    while (src->next(f))
+      for (const auto& row : f.T_world_camera.R.m) EXPECT_TRUE(std::isfinite(row[0] + row[1] + row[2])) << rx;
+  };
+  expect_skipped_with_rx("nan");
   // Finite numbers whose rotation overflows (|r|^2 of 1e275 is infinite): skipped the same way,
   // not returned with a NaN rotation (found by the arkitscenes_traj fuzz target).
-  fx.write(dir.path());
-  {
-    std::string s = sftest::read_bytes(traj);
-    const auto at = s.find('\n') + 1;
-    const auto sp = s.find(' ', at);
-    s.replace(sp, s.find(' ', sp + 1) - sp, " -1e275");
-    sftest::write_text(traj, s);
-  }
-  auto huge = open_capture(dir.path());
-  EXPECT_EQ(huge->info().skipped.at(SkipReason::non_finite_pose), 1u);
-  EXPECT_EQ(huge->info().frames_usable, 2u);
-  Frame f;
-  while (huge->next(f))
-    for (const auto& row : f.T_world_camera.R.m) EXPECT_TRUE(std::isfinite(row[0] + row[1] + row[2]));
+  expect_skipped_with_rx("-1e275");
   fx.write(dir.path());
 
   const auto pin = dir / ("lowres_wide_intrinsics/" + fx.vid + "_" + fx.ts[1] + ".pincam");
