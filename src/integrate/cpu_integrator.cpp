@@ -65,6 +65,42 @@ struct BlockJob {
   }
 };
 
+/// The voxels of the block a worker updates next, asked for one plane (8 row pieces) at a
+/// time while the planes of the current block are updated: the 8 planes of a block lie far
+/// apart in the grid, a pattern no hardware prefetcher follows. A row piece (8 voxels of 8
+/// bytes) spans two cache lines unless nx is a multiple of 8, so both ends are asked for. All
+/// 64 pieces asked for at once before the block gained nothing where the volume does not fit
+/// in the cache; spread over the planes they do (BENCHMARKS.md, "Integration on a Zen 1").
+struct NextBlock {
+  const Voxel* first = nullptr;  // its first voxel, or nullptr for none
+  int planes = 0, rows = 0, last = 0;
+  std::size_t row_stride = 0, plane_stride = 0;
+
+  NextBlock(const BlockJob& j, const std::uint32_t* b) {
+    if (!b) return;
+    int x0, y0, z0, x1, y1, z1;
+    j.extent(*b, x0, y0, z0, x1, y1, z1);
+    row_stride = std::size_t(j.nx);
+    plane_stride = std::size_t(j.nx) * std::size_t(j.ny);
+    first = j.vox + (std::size_t(x0) + row_stride * std::size_t(y0) + plane_stride * std::size_t(z0));
+    planes = z1 - z0;
+    rows = y1 - y0;
+    last = x1 - x0 - 1;
+  }
+  /// Asks for plane k (0 = the block's first) of the block, for writing. Always inlined: GCC
+  /// 12 finds a function that only prefetches free of side effects and drops its calls (the
+  /// block-ahead prefetch this replaces was never in the binary).
+  __attribute__((always_inline)) void prefetch_plane(int k) const {
+    if (k >= planes) return;
+    const Voxel* plane = first + plane_stride * std::size_t(k);
+    for (int y = 0; y < rows; ++y) {
+      const Voxel* piece = plane + row_stride * std::size_t(y);
+      __builtin_prefetch(piece, 1);
+      __builtin_prefetch(piece + last, 1);
+    }
+  }
+};
+
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
 #define SF_HAVE_AVX2_PATH 1
 /// The lanes of update_rows_avx2 hold the voxels of a row in the order 0 1 4 5 2 3 6 7: what
@@ -206,11 +242,12 @@ __attribute__((target("avx2"), always_inline)) inline std::size_t update_rows_av
 /// number of voxels updated.
 template <bool kPairs>
 __attribute__((target("avx2"))) std::size_t update_full_block_avx2(const BlockJob& j, int x0, int y0, int z0, int y1,
-                                                                   int z1) {
+                                                                   int z1, const NextBlock& next) {
   const RowLanes L = row_lanes(j, x0);
   std::size_t n_up = 0;
   constexpr int kPair = 2;
   for (int z = z0; z < z1; ++z) {
+    next.prefetch_plane(z - z0);
     int y = y0;
     auto rows_at = [&](int n, Voxel** row, float (*rc)[3]) {
       for (int r = 0; r < n; ++r) {
@@ -367,9 +404,9 @@ __attribute__((target("avx2"))) int block_views_avx2(const core::BlockGridF& g, 
 
 /// Pass 2 for block b: each row of voxels in two steps, every voxel's pixel (project_pixel,
 /// branch-free and vectorised), then the update of those that project into the image
-/// (integrate_voxel_at; full rows in AVX2 lanes where the CPU has them). Returns the number of
-/// voxels updated.
-std::size_t update_block(const BlockJob& j, std::uint32_t b, bool avx2) {
+/// (integrate_voxel_at; full rows in AVX2 lanes where the CPU has them), asking for the voxels
+/// of `next` plane by plane meanwhile. Returns the number of voxels updated.
+std::size_t update_block(const BlockJob& j, std::uint32_t b, bool avx2, const NextBlock& next) {
   const core::CameraF& cam = *j.cam;
   const core::GridInCameraF& gc = *j.gc;
   int x0, y0, z0, x1, y1, z1;
@@ -377,13 +414,14 @@ std::size_t update_block(const BlockJob& j, std::uint32_t b, bool avx2) {
   const int n = x1 - x0;
 #ifdef SF_HAVE_AVX2_PATH
   if (avx2 && n == kBlockSide)
-    return j.depth_weight ? update_full_block_avx2<true>(j, x0, y0, z0, y1, z1)
-                          : update_full_block_avx2<false>(j, x0, y0, z0, y1, z1);
+    return j.depth_weight ? update_full_block_avx2<true>(j, x0, y0, z0, y1, z1, next)
+                          : update_full_block_avx2<false>(j, x0, y0, z0, y1, z1, next);
 #else
   (void)avx2;
 #endif
   std::size_t n_up = 0;
-  for (int z = z0; z < z1; ++z)
+  for (int z = z0; z < z1; ++z) {
+    next.prefetch_plane(z - z0);
     for (int y = y0; y < y1; ++y) {
       Voxel* row = j.vox + (std::size_t(x0) + std::size_t(j.nx) * (std::size_t(y) + std::size_t(j.ny) * z));
       float rc[3];
@@ -402,19 +440,8 @@ std::size_t update_block(const BlockJob& j, std::uint32_t b, bool avx2) {
                                          j.conf, *j.p);
       }
     }
+  }
   return n_up;
-}
-
-/// Asks for the voxels of block b (its 64 row pieces, spread over 8 planes of the grid) ahead
-/// of its update: no hardware prefetcher guesses that pattern. A row piece is one cache line:
-/// the voxel array is 64-byte aligned and a piece's 8 voxels of 8 bytes start at a multiple of 8.
-void prefetch_block(const BlockJob& j, std::uint32_t b) {
-  static_assert(sizeof(Voxel) * kBlockSide == 64);
-  int x0, y0, z0, x1, y1, z1;
-  j.extent(b, x0, y0, z0, x1, y1, z1);
-  for (int z = z0; z < z1; ++z)
-    for (int y = y0; y < y1; ++y)
-      __builtin_prefetch(j.vox + (std::size_t(x0) + std::size_t(j.nx) * (std::size_t(y) + std::size_t(j.ny) * z)), 1);
 }
 
 /// Whether this CPU runs the AVX2 lanes of the three passes (checked once). SCANFORGE_NO_AVX2=1
@@ -578,8 +605,8 @@ class CpuIntegrator final : public Integrator {
         for (std::size_t i = r.begin(); i < r.end(); ++i) {
           const std::uint32_t b = blocks_[i];
           touched[b] = 1;
-          if (i + 1 < r.end()) prefetch_block(job, blocks_[i + 1]);
-          n_up += update_block(job, b, avx2);
+          // The next block of the list, also where another worker's range holds it: a hint.
+          n_up += update_block(job, b, avx2, NextBlock(job, i + 1 < blocks_.size() ? &blocks_[i + 1] : nullptr));
         }
         updated.fetch_add(n_up, std::memory_order_relaxed);
       });
