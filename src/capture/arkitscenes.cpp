@@ -123,8 +123,9 @@ std::vector<TrajPose> parse_arkit_traj_text(std::string_view text, const fs::pat
     if (!std::isfinite(v[1] + v[2] + v[3] + v[4] + v[5] + v[6])) {
       p.pose.bad = SkipReason::non_finite_pose;
     } else {
-      // Finite numbers can still overflow on the way (the angle of a rotation vector with a
-      // component near 1e300), so the pose is checked as computed.
+      // Finite numbers can still overflow on the way (the squared length of a rotation vector
+      // with a component over about 1e154 is infinite, its rotation NaN), so the pose is
+      // checked as computed.
       const Rigid3d T_camera_world{rotation_from_vector({v[1], v[2], v[3]}), {v[4], v[5], v[6]}};
       p.pose = checked_pose(T_camera_world.inverse());
     }

@@ -186,7 +186,8 @@ static Box3d suggested_box(const sim::Scene& scene, const SimulateOptions& o) {
 static std::string truth_json(const sim::Scene& scene, const SimulateOptions& o, double radius,
                               const std::vector<double>& pitches, std::size_t seen) {
   const Box3d b = scene.object_box_world, v = suggested_box(scene, o);
-  const double m = 0.02, clip = b.min.y + 0.003;
+  Box3d clip = v;
+  if (o.table) clip.min.y = b.min.y + 0.003;
   std::string pitch_list, overrides;
   for (std::size_t i = 0; i < o.noise_overrides.size(); ++i)
     overrides += fmt::format("{}\"{}\": {}", i ? ", " : "", o.noise_overrides[i].first, o.noise_overrides[i].second);
@@ -202,7 +203,7 @@ static std::string truth_json(const sim::Scene& scene, const SimulateOptions& o,
       "  \"object_triangles\": {},\n  \"object_triangles_seen\": {},\n  \"noise_overrides\": {{{}}},\n  \"color\": {}\n}}\n",
       b.min.x, b.min.y, b.min.z, b.max.x, b.max.y, b.max.z, o.table ? "true" : "false", b.min.y,
       v.min.x, v.min.y, v.min.z, v.max.x, v.max.y, v.max.z,
-      b.min.x - m, o.table ? clip : b.min.y - m, b.min.z - m, b.max.x + m, b.max.y + m, b.max.z + m, o.size_m,
+      clip.min.x, clip.min.y, clip.min.z, clip.max.x, clip.max.y, clip.max.z, o.size_m,
       o.frames, kRateHz, o.seed, o.noise_profile == NoiseProfile::plain ? "plain" : "measured", o.noise_scale,
       o.pose_noise_scale, radius, pitch_list, o.arc_deg, o.speed_wobble, scene.object_world.triangles.size(), seen, overrides,
       o.color ? "\"rgb/: red, green, blue rise 0-255 across object_box_world along x, y, z (simulated_color)\""
