@@ -154,11 +154,18 @@ if(SCANFORGE_TESTS)
         target_link_libraries(test_${d} PRIVATE ${test_lib} GTest::gtest GTest::gtest_main ${SCANFORGE_PRIVATE_DEPS})
         gtest_discover_tests(test_${d} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 1200 LABELS ${d})
         if(d STREQUAL "integrate")
-          # The same oracle tests on the scalar path (the CPU integrator's AVX2 lanes turned off).
-          add_test(NAME CpuIntegrator.OracleTests.Scalar
-                   COMMAND test_integrate --gtest_filter=CpuIntegrator.BlockLoopGivesThePerVoxelFunctionsResult:CpuIntegrator.BlocksAreThoseTheSegmentsSamplesFallIn:CpuIntegrator.CarvingIsTheSeenEmptyRuleFrameAfterFrame)
-          set_tests_properties(CpuIntegrator.OracleTests.Scalar PROPERTIES
-                               ENVIRONMENT SCANFORGE_NO_AVX2=1 LABELS integrate TIMEOUT 600)
+          # The same oracle tests on the scalar path (the CPU integrator's AVX2 lanes turned off)
+          # and with each form of pass 2's pixel loads (the CPU picks one: use_soft_gather()).
+          set(oracle_filter CpuIntegrator.BlockLoopGivesThePerVoxelFunctionsResult:CpuIntegrator.BlocksAreThoseTheSegmentsSamplesFallIn:CpuIntegrator.CarvingIsTheSeenEmptyRuleFrameAfterFrame)
+          foreach(variant IN ITEMS "Scalar|SCANFORGE_NO_AVX2=1" "SoftGather|SCANFORGE_GATHER=soft"
+                                   "HardwareGather|SCANFORGE_GATHER=hardware")
+            string(REPLACE "|" ";" variant "${variant}")
+            list(GET variant 0 variant_name)
+            list(GET variant 1 variant_env)
+            add_test(NAME CpuIntegrator.OracleTests.${variant_name} COMMAND test_integrate --gtest_filter=${oracle_filter})
+            set_tests_properties(CpuIntegrator.OracleTests.${variant_name} PROPERTIES
+                                 ENVIRONMENT ${variant_env} LABELS integrate TIMEOUT 600)
+          endforeach()
         endif()
       endif()
     endif()

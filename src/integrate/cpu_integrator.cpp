@@ -151,7 +151,9 @@ __attribute__((target("avx2"))) inline RowLanes row_lanes(const BlockJob& j, int
 /// branched around: which rows have none follows the surface and would be mispredicted.
 /// kPairs (frames with confidence): each pixel's depth and weight are gathered as one pair
 /// from j.depth_weight; otherwise the depth alone, every pixel weighing conf_weight[2].
-template <int N, bool kPairs>
+/// kSoftGather: the gathers as scalar loads of the lanes' pixels (use_soft_gather()); the same
+/// values in the same lanes.
+template <int N, bool kPairs, bool kSoftGather>
 __attribute__((target("avx2"), always_inline)) inline std::size_t update_rows_avx2(Voxel* const* row,
                                                                                  const float (*rc)[3],
                                                                                  const BlockJob& j,
@@ -181,7 +183,28 @@ __attribute__((target("avx2"), always_inline)) inline std::size_t update_rows_av
     any_in = any_in || !_mm256_testz_si256(in[r], in[r]);
     // Pixel index, 0 (a valid pixel, its value unused) where the voxel is outside the image.
     const __m256i q = _mm256_and_si256(_mm256_add_epi32(_mm256_mullo_epi32(v, L.W), u), in[r]);
-    if (kPairs) {
+    if (kSoftGather) {
+      alignas(32) std::int32_t qi[8];
+      _mm256_store_si256(reinterpret_cast<__m256i*>(qi), q);
+      if (kPairs) {
+        // What the two gathers below give: lanes 0 1 4 5 in A, 2 3 6 7 in B.
+        auto pair = [&](int lane) {
+          std::int64_t v64;
+          std::memcpy(&v64, j.depth_weight + 2 * std::size_t(qi[lane]), sizeof v64);
+          return v64;
+        };
+        const __m256 A = _mm256_castsi256_ps(_mm256_setr_epi64x(pair(0), pair(1), pair(4), pair(5)));
+        const __m256 B = _mm256_castsi256_ps(_mm256_setr_epi64x(pair(2), pair(3), pair(6), pair(7)));
+        d[r] = _mm256_shuffle_ps(A, B, _MM_SHUFFLE(2, 0, 2, 0));
+        w_pix[r] = _mm256_shuffle_ps(A, B, _MM_SHUFFLE(3, 1, 3, 1));
+      } else {
+        const float* dp = j.depth;
+        d[r] = _mm256_setr_ps(dp[qi[0]], dp[qi[1]], dp[qi[2]], dp[qi[3]], dp[qi[4]], dp[qi[5]], dp[qi[6]], dp[qi[7]]);
+        w_pix[r] = L.conf2;
+        in[r] = _mm256_and_si256(in[r], _mm256_castps_si256(_mm256_and_ps(_mm256_cmp_ps(d[r], L.min_d, _CMP_GE_OQ),
+                                                                           _mm256_cmp_ps(d[r], L.max_d, _CMP_LE_OQ))));
+      }
+    } else if (kPairs) {
       // Lanes 0 1 4 5 and 2 3 6 7 in one gather of (depth, weight) pairs each: one shuffle
       // then puts the depths, another the weights, back in lane order. (The masked form, all
       // lanes on: the plain one starts from an undefined register, which GCC 12 warns about.)
@@ -240,7 +263,7 @@ __attribute__((target("avx2"), always_inline)) inline std::size_t update_rows_av
 /// Pass 2 for a block whose rows are full (8 voxels from x0; the grid's last blocks along x
 /// may not be, and take the portable loop), two rows at a time in AVX2 lanes. Returns the
 /// number of voxels updated.
-template <bool kPairs>
+template <bool kPairs, bool kSoftGather>
 __attribute__((target("avx2"))) std::size_t update_full_block_avx2(const BlockJob& j, int x0, int y0, int z0, int y1,
                                                                    int z1, const NextBlock& next) {
   const RowLanes L = row_lanes(j, x0);
@@ -259,13 +282,13 @@ __attribute__((target("avx2"))) std::size_t update_full_block_avx2(const BlockJo
       Voxel* row[kPair];
       float rc[kPair][3];
       rows_at(kPair, row, rc);
-      n_up += update_rows_avx2<kPair, kPairs>(row, rc, j, L);
+      n_up += update_rows_avx2<kPair, kPairs, kSoftGather>(row, rc, j, L);
     }
     for (; y < y1; ++y) {
       Voxel* row[1];
       float rc[1][3];
       rows_at(1, row, rc);
-      n_up += update_rows_avx2<1, kPairs>(row, rc, j, L);
+      n_up += update_rows_avx2<1, kPairs, kSoftGather>(row, rc, j, L);
     }
   }
   return n_up;
@@ -406,7 +429,7 @@ __attribute__((target("avx2"))) int block_views_avx2(const core::BlockGridF& g, 
 /// branch-free and vectorised), then the update of those that project into the image
 /// (integrate_voxel_at; full rows in AVX2 lanes where the CPU has them), asking for the voxels
 /// of `next` plane by plane meanwhile. Returns the number of voxels updated.
-std::size_t update_block(const BlockJob& j, std::uint32_t b, bool avx2, const NextBlock& next) {
+std::size_t update_block(const BlockJob& j, std::uint32_t b, bool avx2, bool soft_gather, const NextBlock& next) {
   const core::CameraF& cam = *j.cam;
   const core::GridInCameraF& gc = *j.gc;
   int x0, y0, z0, x1, y1, z1;
@@ -414,10 +437,13 @@ std::size_t update_block(const BlockJob& j, std::uint32_t b, bool avx2, const Ne
   const int n = x1 - x0;
 #ifdef SF_HAVE_AVX2_PATH
   if (avx2 && n == kBlockSide)
-    return j.depth_weight ? update_full_block_avx2<true>(j, x0, y0, z0, y1, z1, next)
-                          : update_full_block_avx2<false>(j, x0, y0, z0, y1, z1, next);
+    return soft_gather ? (j.depth_weight ? update_full_block_avx2<true, true>(j, x0, y0, z0, y1, z1, next)
+                                         : update_full_block_avx2<false, true>(j, x0, y0, z0, y1, z1, next))
+                       : (j.depth_weight ? update_full_block_avx2<true, false>(j, x0, y0, z0, y1, z1, next)
+                                         : update_full_block_avx2<false, false>(j, x0, y0, z0, y1, z1, next));
 #else
   (void)avx2;
+  (void)soft_gather;
 #endif
   std::size_t n_up = 0;
   for (int z = z0; z < z1; ++z) {
@@ -458,6 +484,25 @@ bool use_avx2() {
 #endif
 }
 
+/// Whether pass 2's AVX2 rows load the lanes' pixels one by one instead of with the AVX2
+/// gather instructions (checked once): on AMD Zen 1 and Zen 2 a gather costs more than eight
+/// loads (BENCHMARKS.md, "Integration on a Zen 1"); elsewhere the gathers are kept.
+/// SCANFORGE_GATHER=soft or =hardware forces either, for the tests that run both.
+bool use_soft_gather() {
+#ifdef SF_HAVE_AVX2_PATH
+  static const bool soft = [] {
+    const char* force = std::getenv("SCANFORGE_GATHER");
+    if (force && std::string_view(force) == "soft") return true;
+    if (force && std::string_view(force) == "hardware") return false;
+    __builtin_cpu_init();
+    return __builtin_cpu_is("znver1") || __builtin_cpu_is("znver2");
+  }();
+  return soft;
+#else
+  return false;
+#endif
+}
+
 class CpuIntegrator final : public Integrator {
  public:
   CpuIntegrator(const VolumeGeometry& g, const IntegrationParams& p)
@@ -491,6 +536,7 @@ class CpuIntegrator final : public Integrator {
     // integrate_voxel_at would reject the depth (pass 2 gathers the pairs). Each pass-1 task
     // fills its own rows.
     const bool avx2 = use_avx2();
+    const bool soft_gather = use_soft_gather();
     const bool pairs = avx2 && conf;
     if (pairs) {
       weights_.resize(frame.depth_m.size());
@@ -606,7 +652,8 @@ class CpuIntegrator final : public Integrator {
           const std::uint32_t b = blocks_[i];
           touched[b] = 1;
           // The next block of the list, also where another worker's range holds it: a hint.
-          n_up += update_block(job, b, avx2, NextBlock(job, i + 1 < blocks_.size() ? &blocks_[i + 1] : nullptr));
+          n_up += update_block(job, b, avx2, soft_gather,
+                               NextBlock(job, i + 1 < blocks_.size() ? &blocks_[i + 1] : nullptr));
         }
         updated.fetch_add(n_up, std::memory_order_relaxed);
       });
