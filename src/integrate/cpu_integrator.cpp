@@ -183,40 +183,37 @@ __attribute__((target("avx2"), always_inline)) inline std::size_t update_rows_av
     any_in = any_in || !_mm256_testz_si256(in[r], in[r]);
     // Pixel index, 0 (a valid pixel, its value unused) where the voxel is outside the image.
     const __m256i q = _mm256_and_si256(_mm256_add_epi32(_mm256_mullo_epi32(v, L.W), u), in[r]);
-    if (kSoftGather) {
-      alignas(32) std::int32_t qi[8];
-      _mm256_store_si256(reinterpret_cast<__m256i*>(qi), q);
-      if (kPairs) {
-        // What the two gathers below give: lanes 0 1 4 5 in A, 2 3 6 7 in B.
+    // The lanes' pixel indices for the loads one by one (kSoftGather).
+    alignas(32) std::int32_t qi[8];
+    if (kSoftGather) _mm256_store_si256(reinterpret_cast<__m256i*>(qi), q);
+    if (kPairs) {
+      // Lanes 0 1 4 5 in A and 2 3 6 7 in B, one (depth, weight) pair each (one gather per
+      // register, or four loads): one shuffle then puts the depths, another the weights, back
+      // in lane order. (The gathers' masked form, all lanes on: the plain one starts from an
+      // undefined register, which GCC 12 warns about.)
+      __m256 A, B;
+      if (kSoftGather) {
         auto pair = [&](int lane) {
           std::int64_t v64;
           std::memcpy(&v64, j.depth_weight + 2 * std::size_t(qi[lane]), sizeof v64);
           return v64;
         };
-        const __m256 A = _mm256_castsi256_ps(_mm256_setr_epi64x(pair(0), pair(1), pair(4), pair(5)));
-        const __m256 B = _mm256_castsi256_ps(_mm256_setr_epi64x(pair(2), pair(3), pair(6), pair(7)));
-        d[r] = _mm256_shuffle_ps(A, B, _MM_SHUFFLE(2, 0, 2, 0));
-        w_pix[r] = _mm256_shuffle_ps(A, B, _MM_SHUFFLE(3, 1, 3, 1));
+        A = _mm256_castsi256_ps(_mm256_setr_epi64x(pair(0), pair(1), pair(4), pair(5)));
+        B = _mm256_castsi256_ps(_mm256_setr_epi64x(pair(2), pair(3), pair(6), pair(7)));
       } else {
-        const float* dp = j.depth;
-        d[r] = _mm256_setr_ps(dp[qi[0]], dp[qi[1]], dp[qi[2]], dp[qi[3]], dp[qi[4]], dp[qi[5]], dp[qi[6]], dp[qi[7]]);
-        w_pix[r] = L.conf2;
-        in[r] = _mm256_and_si256(in[r], _mm256_castps_si256(_mm256_and_ps(_mm256_cmp_ps(d[r], L.min_d, _CMP_GE_OQ),
-                                                                           _mm256_cmp_ps(d[r], L.max_d, _CMP_LE_OQ))));
+        const __m256i qp = _mm256_permutevar8x32_epi32(q, _mm256_setr_epi32(SF_ROW_LANES));
+        const double* dw = reinterpret_cast<const double*>(j.depth_weight);
+        const __m256d all = _mm256_castsi256_pd(_mm256_set1_epi32(-1)), none = _mm256_setzero_pd();
+        A = _mm256_castpd_ps(_mm256_mask_i32gather_pd(none, dw, _mm256_castsi256_si128(qp), all, 8));
+        B = _mm256_castpd_ps(_mm256_mask_i32gather_pd(none, dw, _mm256_extracti128_si256(qp, 1), all, 8));
       }
-    } else if (kPairs) {
-      // Lanes 0 1 4 5 and 2 3 6 7 in one gather of (depth, weight) pairs each: one shuffle
-      // then puts the depths, another the weights, back in lane order. (The masked form, all
-      // lanes on: the plain one starts from an undefined register, which GCC 12 warns about.)
-      const __m256i qp = _mm256_permutevar8x32_epi32(q, _mm256_setr_epi32(SF_ROW_LANES));
-      const double* dw = reinterpret_cast<const double*>(j.depth_weight);
-      const __m256d all = _mm256_castsi256_pd(_mm256_set1_epi32(-1)), none = _mm256_setzero_pd();
-      const __m256 A = _mm256_castpd_ps(_mm256_mask_i32gather_pd(none, dw, _mm256_castsi256_si128(qp), all, 8));
-      const __m256 B = _mm256_castpd_ps(_mm256_mask_i32gather_pd(none, dw, _mm256_extracti128_si256(qp, 1), all, 8));
       d[r] = _mm256_shuffle_ps(A, B, _MM_SHUFFLE(2, 0, 2, 0));
       w_pix[r] = _mm256_shuffle_ps(A, B, _MM_SHUFFLE(3, 1, 3, 1));
     } else {
-      d[r] = _mm256_i32gather_ps(j.depth, q, 4);
+      const float* dp = j.depth;
+      d[r] = kSoftGather ? _mm256_setr_ps(dp[qi[0]], dp[qi[1]], dp[qi[2]], dp[qi[3]], dp[qi[4]], dp[qi[5]], dp[qi[6]],
+                                          dp[qi[7]])
+                         : _mm256_i32gather_ps(dp, q, 4);
       w_pix[r] = L.conf2;
       // integrate_voxel_at's depth range test (with pairs it is in the weight).
       in[r] = _mm256_and_si256(in[r], _mm256_castps_si256(_mm256_and_ps(_mm256_cmp_ps(d[r], L.min_d, _CMP_GE_OQ),
