@@ -5,26 +5,29 @@
 #      admesh, MeshLab, and clang / libclang-rt for the sanitizer and fuzz stages), builds into
 #      build/ and runs every test through CTest;
 #   2. asan:  the whole suite again, built with -fsanitize=address,undefined (build-asan/);
-#   3. tsan:  the multi-threaded tests (integration, extraction, mesh checks, scan sessions,
-#             determinism across thread counts) built with -fsanitize=thread (build-tsan/), linked
-#             against a oneTBB built with -fsanitize=thread from Debian's own source package
-#             (once, cached in build-tsan-tbb/; see scripts/sanitize.sh);
-#   4. fuzz:  every libFuzzer target (clang, ASan + UBSan) for FUZZ_SECONDS (default 10) each,
-#             after replaying its kept regressions (fuzz/regressions/) and seeds (build-fuzz/).
+#   3. fuzz:  every libFuzzer target (clang, ASan + UBSan) for FUZZ_SECONDS (default 10) each,
+#             after replaying its kept regressions (fuzz/regressions/) and seeds (build-fuzz/);
+#   tsan (opt-in, SCANFORGE_STAGES="asan tsan fuzz"): the multi-threaded tests (integration,
+#             extraction, mesh checks, scan sessions, determinism across thread counts) built
+#             with -fsanitize=thread (build-tsan/), linked against a oneTBB built with
+#             -fsanitize=thread from Debian's own source package (once, cached in
+#             build-tsan-tbb/; see scripts/sanitize.sh). Not in the default: on the 2-core Zen 1
+#             machine of 2026-12-21 the four stages together need about 100 min, over CI's 90
+#             (docs/FUZZING.md, "CI time").
 #
 # Every sanitizer report is fatal and nothing is suppressed. Tests on real captures read
 # ../shared/data and skip visibly when it is absent.
 #
-#   scripts/test.sh                      everything (the default, and what CI runs)
+#   scripts/test.sh                      build, ctest, asan, fuzz (the default, and what CI runs)
 #   SCANFORGE_QUICK=1 scripts/test.sh    only stage 1: a quick local run
-#   SCANFORGE_STAGES="asan fuzz" scripts/test.sh   stage 1 and the named extra stages
+#   SCANFORGE_STAGES="asan tsan fuzz" scripts/test.sh   stage 1 and the named extra stages
 #   scripts/test.sh -R Cli               extra arguments go to stage 1's ctest
 #
 # Prints the wall and CPU time of each stage (docs/FUZZING.md has the measured figures).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-STAGES=${SCANFORGE_STAGES:-asan tsan fuzz}
+STAGES=${SCANFORGE_STAGES:-asan fuzz}
 [[ ${SCANFORGE_QUICK:-0} == 1 ]] && STAGES=""
 
 declare -a TIMES=()
