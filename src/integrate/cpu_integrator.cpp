@@ -69,8 +69,9 @@ struct BlockJob {
 /// time while the planes of the current block are updated: the 8 planes of a block lie far
 /// apart in the grid, a pattern no hardware prefetcher follows. A row piece (8 voxels of 8
 /// bytes) spans two cache lines unless nx is a multiple of 8, so both ends are asked for. All
-/// 64 pieces asked for at once before the block gained nothing where the volume does not fit
-/// in the cache; spread over the planes they do (BENCHMARKS.md, "Integration on a Zen 1").
+/// 64 pieces asked for at once before the block gained little where the volume does not fit
+/// in the cache; spread over the planes they hide most of the misses (BENCHMARKS.md,
+/// "Integration on a Zen 1").
 struct NextBlock {
   const Voxel* first = nullptr;  // its first voxel, or nullptr for none
   int planes = 0, rows = 0, last = 0;
@@ -484,7 +485,8 @@ bool use_avx2() {
 /// Whether pass 2's AVX2 rows load the lanes' pixels one by one instead of with the AVX2
 /// gather instructions (checked once): on AMD Zen 1 and Zen 2 a gather costs more than eight
 /// loads (BENCHMARKS.md, "Integration on a Zen 1"); elsewhere the gathers are kept.
-/// SCANFORGE_GATHER=soft or =hardware forces either, for the tests that run both.
+/// SCANFORGE_GATHER=soft or =hardware forces either, for the tests that run both (any other
+/// value: the CPU's choice).
 bool use_soft_gather() {
 #ifdef SF_HAVE_AVX2_PATH
   static const bool soft = [] {
