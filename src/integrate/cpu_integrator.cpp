@@ -423,26 +423,36 @@ __attribute__((target("avx2"))) int block_views_avx2(const core::BlockGridF& g, 
 }
 #endif
 
+/// Pass 2 of a block with full rows in AVX2 lanes: one of the four forms of
+/// update_full_block_avx2, chosen once per frame (full_block_update).
+using FullBlockUpdate = std::size_t (*)(const BlockJob&, int x0, int y0, int z0, int y1, int z1, const NextBlock&);
+
+/// The form for a frame: with the (depth, weight) pairs or the depth alone, with soft or hardware
+/// gathers; nullptr where the AVX2 lanes are off or not built.
+FullBlockUpdate full_block_update(bool avx2, bool pairs, bool soft_gather) {
+#ifdef SF_HAVE_AVX2_PATH
+  if (!avx2) return nullptr;
+  if (pairs) return soft_gather ? &update_full_block_avx2<true, true> : &update_full_block_avx2<true, false>;
+  return soft_gather ? &update_full_block_avx2<false, true> : &update_full_block_avx2<false, false>;
+#else
+  (void)avx2;
+  (void)pairs;
+  (void)soft_gather;
+  return nullptr;
+#endif
+}
+
 /// Pass 2 for block b: each row of voxels in two steps, every voxel's pixel (project_pixel,
 /// branch-free and vectorised), then the update of those that project into the image
-/// (integrate_voxel_at; full rows in AVX2 lanes where the CPU has them), asking for the voxels
-/// of `next` plane by plane meanwhile. Returns the number of voxels updated.
-std::size_t update_block(const BlockJob& j, std::uint32_t b, bool avx2, bool soft_gather, const NextBlock& next) {
+/// (integrate_voxel_at). Full rows take `full` (the AVX2 lanes) where the frame has one.
+/// Asks for the voxels of `next` plane by plane meanwhile. Returns the number of voxels updated.
+std::size_t update_block(const BlockJob& j, std::uint32_t b, FullBlockUpdate full, const NextBlock& next) {
   const core::CameraF& cam = *j.cam;
   const core::GridInCameraF& gc = *j.gc;
   int x0, y0, z0, x1, y1, z1;
   j.extent(b, x0, y0, z0, x1, y1, z1);
   const int n = x1 - x0;
-#ifdef SF_HAVE_AVX2_PATH
-  if (avx2 && n == kBlockSide)
-    return soft_gather ? (j.depth_weight ? update_full_block_avx2<true, true>(j, x0, y0, z0, y1, z1, next)
-                                         : update_full_block_avx2<false, true>(j, x0, y0, z0, y1, z1, next))
-                       : (j.depth_weight ? update_full_block_avx2<true, false>(j, x0, y0, z0, y1, z1, next)
-                                         : update_full_block_avx2<false, false>(j, x0, y0, z0, y1, z1, next));
-#else
-  (void)avx2;
-  (void)soft_gather;
-#endif
+  if (full && n == kBlockSide) return full(j, x0, y0, z0, y1, z1, next);
   std::size_t n_up = 0;
   for (int z = z0; z < z1; ++z) {
     next.prefetch_plane(z - z0);
@@ -641,6 +651,7 @@ class CpuIntegrator final : public Integrator {
     const int nbx = g.bx(), nby = g.by();
     const core::GridInCameraF gc = grid_in_camera(g, frame);
     const BlockJob job{&cam, &gc, depth, conf, pairs ? depth_weight_.data() : nullptr, &pf_, volume_.data(), g.nx, g.ny, g.nz, nbx, nby};
+    const FullBlockUpdate full = full_block_update(avx2, pairs, soft_gather);
     auto& touched = volume_.touched_blocks();
     std::atomic<std::size_t> updated{0};
     auto pass2 = [&] {
@@ -651,7 +662,7 @@ class CpuIntegrator final : public Integrator {
           const std::uint32_t b = blocks_[i];
           touched[b] = 1;
           // The next block of the list, also where another worker's range holds it: a hint.
-          n_up += update_block(job, b, avx2, soft_gather,
+          n_up += update_block(job, b, full,
                                NextBlock(job, i + 1 < blocks_.size() ? &blocks_[i + 1] : nullptr));
         }
         updated.fetch_add(n_up, std::memory_order_relaxed);
