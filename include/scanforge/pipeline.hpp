@@ -97,6 +97,9 @@ struct FinishOptions {
   /// color_mesh_from_capture over the capture the volume was fused from.
   using ColorFn = std::function<ColorStats(Mesh& mesh_volume, const Rigid3d& T_world_volume)>;
   ColorFn color;
+  /// When set, called with ("extract", 0) before the extraction and ("extract", 1) after it,
+  /// then ("write", 0) and ("write", 1) around the write (colour reports its own stage).
+  ProgressFn progress;
 };
 
 struct FinishReport {

@@ -100,8 +100,10 @@ FinishReport finish_volume(const TsdfVolume& volume, const FinishOptions& opt) {
   // (and transform) per-vertex normals that the file would drop.
   ExtractParams xp = opt.extraction;
   if (fmt == MeshFormat::stl) xp.compute_normals = false;
+  if (opt.progress) opt.progress("extract", 0.0);
   ExtractResult ex = extract_surface(volume, xp, opt.device);
   rep.extract_s = seconds_since(t0);
+  if (opt.progress) opt.progress("extract", 1.0);
   rep.extraction = ex.stats;
   rep.device = to_string(extraction_device(opt.device));
 
@@ -113,6 +115,7 @@ FinishReport finish_volume(const TsdfVolume& volume, const FinishOptions& opt) {
     rep.color = opt.color(mesh, opt.T_world_volume);
     rep.color_s = seconds_since(tc);
   }
+  if (opt.progress) opt.progress("write", 0.0);
   auto t1 = Clock::now();
   const Mesh out =
       pipeline_detail::to_output_frame(std::move(mesh), opt.world_frame, opt.T_world_volume, opt.up_in_volume);
@@ -121,6 +124,7 @@ FinishReport finish_volume(const TsdfVolume& volume, const FinishOptions& opt) {
   else
     write_mesh(opt.output, out, fmt);
   rep.write_s = seconds_since(t1);
+  if (opt.progress) opt.progress("write", 1.0);
   rep.vertices = out.positions.size();
   rep.triangles = out.triangles.size();
   return rep;

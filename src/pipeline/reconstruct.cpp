@@ -205,9 +205,8 @@ ReconstructReport reconstruct(const ReconstructOptions& opt, const ProgressFn& p
     co.poses = std::move(fused_poses);  // the colour images are registered with the poses the depths were fused with
     fo.color = [&src, co](Mesh& m, const Rigid3d& T) { return color_mesh_from_capture(m, T, *src, co); };
   }
-  if (progress) progress("extract", 0.0);
+  fo.progress = progress;
   FinishReport fr = finish_volume(vol, fo);
-  if (progress) progress("write", 1.0);
   rep.extraction = fr.extraction;
   rep.extract_device = fr.device;
   rep.vertices = fr.vertices;
