@@ -121,25 +121,32 @@ struct BlockScratch {
   std::uint8_t cell_mask[kCells];     // owned crossed edges
   /// Cells with surface, in cell order: cell index | mc::pack_info(configuration, face bits) << 9.
   std::uint32_t surface_cells[kCells];
+  /// What a triangle corner on `axis` of the cell at block-local o (0..8 per axis) refers to,
+  /// at [3 (o.x + 9 (o.y + 9 o.z)) + axis]: for a cell of the block, its vertex's block-local
+  /// index (written for the cells with surface, whose crossed edges are all that triangles
+  /// use); for o with a coordinate 8, the foreign reference into the following block, which
+  /// depends on o and the axis only and is written once by the constructor.
+  std::uint32_t corner_ref[3 * (kCB + 1) * (kCB + 1) * (kCB + 1)];
+
+  BlockScratch() {
+    for (int z = 0; z <= kCB; ++z)
+      for (int y = 0; y <= kCB; ++y)
+        for (int x = 0; x <= kCB; ++x) {
+          if (x < kCB && y < kCB && z < kCB) continue;
+          const unsigned step = unsigned(x == kCB) | (unsigned(y == kCB) << 1) | (unsigned(z == kCB) << 2);
+          for (int a = 0; a < 3; ++a)
+            corner_ref[3 * (x + (kCB + 1) * (y + (kCB + 1) * z)) + a] =
+                encode_foreign(step, face_cell_index(x & (kCB - 1), y & (kCB - 1), z & (kCB - 1)), a);
+        }
+  }
 };
 
 /// The vertex a triangle of a block refers to on `axis` of the cell at block-local o: its
 /// block-local index from the per-cell table, or a foreign reference into a following block.
 struct LocalResolve {
   const BlockScratch& s;
-  std::uint32_t operator()(const int o_in[3], int a) const {
-    if (o_in[0] < kCB && o_in[1] < kCB && o_in[2] < kCB) {
-      const int oc = o_in[0] + kCB * (o_in[1] + kCB * o_in[2]);
-      return s.cell_vertex[oc] + mc::owned_slot(s.cell_mask[oc], a);
-    }
-    int o[3] = {o_in[0], o_in[1], o_in[2]};
-    unsigned step = 0;
-    for (int k = 0; k < 3; ++k)
-      if (o[k] >= kCB) {
-        o[k] -= kCB;
-        step |= 1u << k;
-      }
-    return encode_foreign(step, face_cell_index(o[0], o[1], o[2]), a);
+  std::uint32_t operator()(const int o[3], int a) const {
+    return s.corner_ref[3 * (o[0] + (kCB + 1) * (o[1] + (kCB + 1) * o[2])) + a];
   }
 };
 
@@ -208,6 +215,11 @@ void block_cells(const ExtractPlan& plan, std::size_t rank, bool normals, BlockC
         v[7] = r11[lx + 1];
         const mc::CellClass cc = mc::classify_cell(T, v);
         s.cell_vertex[ci] = std::uint16_t(nv);
+        // The vertex on each axis (those of uncrossed edges are never referred to).
+        std::uint32_t* ref = s.corner_ref + 3 * (lx + (kCB + 1) * (ly + (kCB + 1) * lz));
+        ref[0] = nv;
+        ref[1] = nv + (cc.mask & 1u);
+        ref[2] = nv + (cc.mask & 1u) + ((cc.mask >> 1) & 1u);
         s.cell_mask[ci] = std::uint8_t(cc.mask);
         nv += std::uint32_t(cc.vertices);
         nt += std::uint32_t(cc.triangles);
