@@ -95,7 +95,13 @@ void print_summary(const ReconstructReport& r) {
   std::size_t skipped = 0;
   for (auto& [k, n] : r.frames_skipped) skipped += n;
   std::printf(", %zu skipped\n", skipped);
-  for (auto& [k, n] : r.frames_skipped) std::printf("            - %zu: %s\n", n, k.c_str());
+  for (auto& [k, n] : r.frames_skipped) {
+    auto first = r.first_skipped.find(k);
+    if (first != r.first_skipped.end() && !first->second.empty())
+      std::printf("            - %zu: %s (first: frame %s)\n", n, k.c_str(), first->second.c_str());
+    else
+      std::printf("            - %zu: %s\n", n, k.c_str());
+  }
   std::printf("volume      %d x %d x %d voxels of %.4g m = %s (%s)\n", r.volume.nx, r.volume.ny, r.volume.nz,
               r.volume.voxel_size_m, human_bytes(double(r.volume_bytes)).c_str(), r.device.c_str());
   const auto& e = r.extraction;

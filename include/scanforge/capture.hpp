@@ -51,6 +51,9 @@ struct CaptureInfo {
   /// (ARKit worlds: +Y). Empty when unknown.
   std::optional<Vec3d> world_up;
   std::map<SkipReason, std::size_t> skipped;  ///< frames skipped, by reason
+  /// For each reason in `skipped`, the name (Frame::name) of the first listed frame it skipped,
+  /// so that a user can find the bad pose in the capture's files.
+  std::map<SkipReason, std::string> first_skipped;
   /// Usable frames with a colour image (Frame::color_path). Colour is optional: Record3D
   /// exports keep every 5th JPG, Stray Scanner stores a video (see color_note).
   std::size_t frames_with_color = 0;

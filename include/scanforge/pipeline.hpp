@@ -48,6 +48,7 @@ struct ReconstructReport {
   CaptureInfo capture;
   std::size_t frames_read = 0, frames_integrated = 0;
   std::map<std::string, std::size_t> frames_skipped;  ///< reason -> count
+  std::map<std::string, std::string> first_skipped;   ///< reason -> name of the first frame it skipped
   VolumeGeometry volume;
   std::size_t volume_bytes = 0;
   ExtractStats extraction;

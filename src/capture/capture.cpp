@@ -95,10 +95,11 @@ void finalize(CaptureData& d, const Limits& limits) {
   info.frames_listed = d.frames.size();
   info.frames_usable = 0;
   info.skipped.clear();
+  info.first_skipped.clear();
   const ListedFrame* first = nullptr;
   for (const ListedFrame& f : d.frames) {
     if (f.skip) {
-      ++info.skipped[*f.skip];
+      if (info.skipped[*f.skip]++ == 0) info.first_skipped[*f.skip] = f.name;
     } else {
       ++info.frames_usable;
       if (!first) first = &f;
@@ -108,7 +109,7 @@ void finalize(CaptureData& d, const Limits& limits) {
     std::string reasons;
     for (auto& [reason, n] : info.skipped) {
       if (!reasons.empty()) reasons += ", ";
-      reasons += std::string(to_string(reason)) + ": " + std::to_string(n);
+      reasons += std::string(to_string(reason)) + ": " + std::to_string(n) + " from frame " + info.first_skipped[reason];
     }
     throw Error(ErrorKind::invalid_input, info.root.string() + ": no usable frame: " +
                                               std::to_string(info.frames_listed) + " frames listed, all skipped (" +

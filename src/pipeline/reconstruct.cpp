@@ -103,7 +103,10 @@ ReconstructReport reconstruct(const ReconstructOptions& opt, const ProgressFn& p
   rep.capture = src->info();
   if (opt.color && rep.capture.frames_with_color == 0)
     throw Error(ErrorKind::invalid_input, "--color: " + no_color_images_message(rep.capture));
-  for (auto& [reason, count] : rep.capture.skipped) rep.frames_skipped[to_string(reason)] += count;
+  for (auto& [reason, count] : rep.capture.skipped) {
+    rep.frames_skipped[to_string(reason)] += count;
+    rep.first_skipped[to_string(reason)] = rep.capture.first_skipped[reason];
+  }
 
   IntegrationParams ip = opt.integration;
   ip.truncation_m = opt.truncation_m > 0 ? opt.truncation_m : 4.0 * opt.voxel_size_m;
@@ -165,7 +168,7 @@ ReconstructReport reconstruct(const ReconstructOptions& opt, const ProgressFn& p
     std::size_t updated = integrator->integrate(f);
     integrate_only += seconds_since(ti);
     if (updated == 0) {
-      rep.frames_skipped["sees nothing of the volume"]++;
+      if (rep.frames_skipped["sees nothing of the volume"]++ == 0) rep.first_skipped["sees nothing of the volume"] = f.name;
     } else {
       ++rep.frames_integrated;
     }
@@ -229,7 +232,8 @@ std::string ReconstructReport::to_json() const {
   j["frames"] = {{"listed", capture.frames_listed},
                  {"read", frames_read},
                  {"integrated", frames_integrated},
-                 {"skipped", frames_skipped}};
+                 {"skipped", frames_skipped},
+                 {"first_skipped", first_skipped}};
   j["volume"] = {{"origin_m", {volume.origin_m.x, volume.origin_m.y, volume.origin_m.z}},
                  {"voxel_size_m", volume.voxel_size_m},
                  {"dims", {volume.nx, volume.ny, volume.nz}},

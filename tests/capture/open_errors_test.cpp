@@ -76,7 +76,8 @@ TEST(OpenCapture, NoUsableFrameCountsTheReasons) {
   fx.write(dir.path());
   expect_error([&] { open_capture(dir.path()); }, ErrorKind::invalid_input,
                {dir.path().string() + ": no usable frame: 5 frames listed, all skipped (",
-                "non_finite_pose: 1", "non_rigid_rotation: 1", "tracking_not_started: 3"});
+                "non_finite_pose: 1 from frame 000003", "non_rigid_rotation: 1 from frame 000004",
+                "tracking_not_started: 3 from frame 000000"});
 }
 
 TEST(OpenCapture, LimitsOnFramesAndTextSize) {

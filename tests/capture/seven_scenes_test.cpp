@@ -103,6 +103,11 @@ TEST(SevenScenes, BadPosesAreSkippedAndCounted) {
   EXPECT_EQ(info.skipped.at(SkipReason::missing_pose), 1u);
   EXPECT_EQ(info.skipped.at(SkipReason::non_finite_pose), 1u);
   EXPECT_EQ(info.skipped.at(SkipReason::non_rigid_rotation), 3u);
+  // The first frame each reason skipped is named, so the bad file can be found.
+  EXPECT_EQ(info.first_skipped.size(), info.skipped.size());
+  EXPECT_EQ(info.first_skipped.at(SkipReason::missing_pose), "frame-000001");
+  EXPECT_EQ(info.first_skipped.at(SkipReason::non_finite_pose), "frame-000002");
+  EXPECT_EQ(info.first_skipped.at(SkipReason::non_rigid_rotation), "frame-000003");
 }
 
 TEST(SevenScenes, MalformedTextFilesNameTheFileAndLine) {

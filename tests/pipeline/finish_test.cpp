@@ -8,6 +8,8 @@
 #include <iterator>
 #include <optional>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include "common/test_util.hpp"
 #include "extract/extract_fixtures.hpp"
@@ -57,6 +59,25 @@ TEST(Finish, ReleasingTheVolumeAfterTheExtractionWritesTheSameMesh) {
     EXPECT_GT(rb.triangles, 0u);
     EXPECT_EQ(file_bytes(kept.output), file_bytes(freed.output)) << ext;
   }
+}
+
+TEST(Finish, ProgressReportsTheExtractionAndTheWriteInOrder) {
+  sftest::TempDir dir("finish");
+  const TsdfVolume v = sphere_volume();
+  FinishOptions fo;
+  fo.output = dir / "p.stl";
+  std::vector<std::pair<std::string, double>> calls;
+  std::vector<bool> output_existed;
+  fo.progress = [&](const std::string& stage, double x) {
+    calls.emplace_back(stage, x);
+    output_existed.push_back(std::filesystem::exists(fo.output));
+  };
+  finish_volume(v, fo);
+  const std::vector<std::pair<std::string, double>> expected{
+      {"extract", 0.0}, {"extract", 1.0}, {"write", 0.0}, {"write", 1.0}};
+  EXPECT_EQ(calls, expected);
+  // The write's 100 % comes once the file is in place, its 0 % before.
+  EXPECT_EQ(output_existed, (std::vector<bool>{false, false, false, true}));
 }
 
 TEST(Finish, TheVolumeIsNotReleasedWhenTheExtractionFails) {
