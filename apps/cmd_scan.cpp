@@ -334,6 +334,9 @@ void register_fn(CLI::App& app) {
       nlohmann::ordered_json skipped = nlohmann::ordered_json::object();
       for (const auto& [reason, n] : info.skipped) skipped[to_string(reason)] = n;
       j["frames"]["skipped_by_reader"] = skipped;
+      nlohmann::ordered_json first = nlohmann::ordered_json::object();
+      for (const auto& [reason, name] : info.first_skipped) first[to_string(reason)] = name;
+      j["frames"]["first_skipped_by_reader"] = first;
       j["frames"]["not_read_after_finish"] = info.frames_usable > frames_read ? info.frames_usable - frames_read : 0;
       j["options"] = {{"voxel_size_m", so.voxel_size_m},
                       {"sectors", so.coverage.sectors},
